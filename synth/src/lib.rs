@@ -1,0 +1,10 @@
+//! exo-synth: the gain compiler.
+//!
+//! subject file ([`params`]) → design model ([`model`]) → structure
+//! ([`structure`]) and uncertainty ([`uncertainty`]) → robust MJLS
+//! regulator ([`rlqr`], Algorithm 3) → proofs ([`spectral`], [`lmi`]) →
+//! artifact ([`artifact`]). [`design`] runs the whole pipeline.
+
+pub mod dense;
+pub mod model;
+pub mod params;

@@ -1,0 +1,260 @@
+//! The design model of the coupled human–SEA–exoskeleton knee (Sec. II-A, Appendix).
+//!
+//! Continuous state `[τ̇_r, τ_r, τ_i, φ̇_r, φ_r, φ̇_h, φ_h]` (7), input `ω_m`,
+//! disturbance `φ̇_eq`; the discrete model appends the integral error
+//! `e⁺ = e + T_s (τ_r^d − τ_r)` (eq. 19) to give the paper's 8 states.
+
+use crate::dense::Mat;
+use crate::params::{Subject, Variant};
+
+/// Names of the 8 discrete states, in order.
+pub const STATE_NAMES: [&str; 8] = ["dtau_r", "tau_r", "tau_i", "dphi_r", "phi_r", "dphi_h", "phi_h", "e"];
+/// Continuous state count (without the integral error).
+pub const NC: usize = 7;
+/// Discrete state count.
+pub const N: usize = 8;
+
+/// Physical parameters of one Markov mode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Physical {
+    pub j_r: f64,
+    pub b_r: f64,
+    pub k_s: f64,
+    pub j_w: f64,
+    pub b_w: f64,
+    pub n_r: f64,
+    pub k_a: f64,
+    pub b_a: f64,
+    pub k_h: f64,
+    pub b_h: f64,
+}
+
+impl Physical {
+    /// The physical parameters of every mode of a subject.
+    pub fn of_subject(s: &Subject) -> Vec<Physical> {
+        (0..s.n_modes())
+            .map(|a| Physical {
+                j_r: s.robot.j_r,
+                b_r: s.robot.b_r,
+                k_s: s.robot.k_s,
+                j_w: s.robot.j_w,
+                b_w: s.robot.b_w,
+                n_r: s.robot.n_r,
+                k_a: s.attachment.k_a,
+                b_a: s.attachment.b_a,
+                k_h: s.human.k_h[a],
+                b_h: s.human.b_h[a],
+            })
+            .collect()
+    }
+}
+
+/// Continuous-time model `ẋ = F x + B ω_m + G φ̇_eq` (7 states).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Continuous {
+    pub f: Mat,
+    pub b: Mat,
+    pub g: Mat,
+}
+
+/// Discrete-time model (8 states), eq. (8):
+/// `x⁺ = F x + B u + B_d τ_r^d + G w`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Discrete {
+    pub f: Mat,
+    pub b: Mat,
+    pub b_d: Mat,
+    pub g: Mat,
+}
+
+/// The continuous model of one mode.
+///
+/// `Derived` implements eqs. (1)–(7) with the closure τ̇_i + τ̇_h = τ̇_r;
+/// `Appendix` uses the entries as printed, which differ in F31 = 1/B_h,
+/// F32 = 1/J_r (eq. 7 gives B_a/B_h and B_a/J_r) and F44 = −1/J_r (eq. 4
+/// gives −B_r/J_r).
+pub fn continuous(p: &Physical, variant: Variant) -> Continuous {
+    let mut f = Mat::zeros(NC, NC);
+    // Row 0: τ̈_r, eq. (6).
+    f[(0, 1)] = -p.k_s * (p.j_r + p.j_w) / (p.j_w * p.j_r);
+    f[(0, 2)] = p.k_s / p.j_r;
+    f[(0, 3)] = p.k_s * p.b_r / p.j_r;
+    // Row 1: d/dt τ_r = τ̇_r.
+    f[(1, 0)] = 1.0;
+    // Row 2: τ̇_i, eq. (7).
+    let (f31, f32) = match variant {
+        Variant::Derived => (p.b_a / p.b_h, p.b_a / p.j_r),
+        Variant::Appendix => (1.0 / p.b_h, 1.0 / p.j_r),
+    };
+    f[(2, 0)] = f31;
+    f[(2, 1)] = f32;
+    f[(2, 2)] = -p.b_a / p.j_r;
+    f[(2, 3)] = (p.j_r * p.k_a - p.b_a * p.b_r) / p.j_r;
+    f[(2, 5)] = (p.k_h * p.b_a - p.k_a * p.b_h) / p.b_h;
+    // Row 3: φ̈_r, eq. (4).
+    f[(3, 1)] = 1.0 / p.j_r;
+    f[(3, 2)] = -1.0 / p.j_r;
+    f[(3, 3)] = match variant {
+        Variant::Derived => -p.b_r / p.j_r,
+        Variant::Appendix => -1.0 / p.j_r,
+    };
+    // Row 4: φ̇_r.
+    f[(4, 3)] = 1.0;
+    // Row 5: φ̈_h from the derivative of eq. (2) with the closure.
+    f[(5, 0)] = -1.0 / p.b_h;
+    f[(5, 5)] = -p.k_h / p.b_h;
+    // Row 6: φ̇_h.
+    f[(6, 5)] = 1.0;
+
+    let mut b = Mat::zeros(NC, 1);
+    b[(0, 0)] = p.k_s * p.n_r * p.b_w / p.j_w;
+    let mut g = Mat::zeros(NC, 1);
+    g[(2, 0)] = -p.b_a * p.k_h / p.b_h;
+    g[(5, 0)] = p.k_h / p.b_h;
+    Continuous { f, b, g }
+}
+
+/// Exact zero-order hold: the block exponential
+/// `exp([[F, B, G], [0, 0, 0]] T_s) = [[Φ, Γ_B, Γ_G], [0, I, 0]]`.
+pub fn zoh(c: &Continuous, ts: f64) -> (Mat, Mat, Mat) {
+    let n = c.f.rows();
+    let mut aug = Mat::zeros(n + 2, n + 2);
+    aug.set_block(0, 0, &c.f);
+    aug.set_block(0, n, &c.b);
+    aug.set_block(0, n + 1, &c.g);
+    let e = aug.scale(ts).expm();
+    (e.block(0, 0, n, n), e.block(0, n, n, 1), e.block(0, n + 1, n, 1))
+}
+
+/// The Appendix's truncated series `ρ = Σ_{α=0}^{terms} Fᵅ T_sᵅ / (α+1)!`,
+/// giving `Φ = I + F T_s ρ`, `Γ = ρ T_s B` (eqs. 19–22).
+pub fn series(c: &Continuous, ts: f64, terms: usize) -> (Mat, Mat, Mat) {
+    let n = c.f.rows();
+    let mut rho = Mat::zeros(n, n);
+    let mut power = Mat::identity(n); // Fᵅ Tsᵅ
+    let mut factorial = 1.0; // (α+1)!
+    for alpha in 0..=terms {
+        factorial *= (alpha + 1) as f64;
+        rho = &rho + &power.scale(1.0 / factorial);
+        power = power.matmul(&c.f).scale(ts);
+    }
+    let phi = &Mat::identity(n) + &c.f.matmul(&rho).scale(ts);
+    (phi, rho.matmul(&c.b).scale(ts), rho.matmul(&c.g).scale(ts))
+}
+
+/// Append the integral error `e⁺ = e + T_s (τ_r^d − τ_r)` (eqs. 19, 21).
+pub fn augment(phi: &Mat, gamma_b: &Mat, gamma_g: &Mat, ts: f64) -> Discrete {
+    let mut f = Mat::zeros(N, N);
+    f.set_block(0, 0, phi);
+    f[(7, 1)] = -ts;
+    f[(7, 7)] = 1.0;
+    let mut b = Mat::zeros(N, 1);
+    b.set_block(0, 0, gamma_b);
+    let mut g = Mat::zeros(N, 1);
+    g.set_block(0, 0, gamma_g);
+    let mut b_d = Mat::zeros(N, 1);
+    b_d[(7, 0)] = ts;
+    Discrete { f, b, b_d, g }
+}
+
+/// The discrete 8-state model of one mode (exact ZOH).
+pub fn discrete(p: &Physical, variant: Variant, ts: f64) -> Discrete {
+    let c = continuous(p, variant);
+    let (phi, gb, gg) = zoh(&c, ts);
+    augment(&phi, &gb, &gg, ts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table_one(k_h: f64, b_h: f64) -> Physical {
+        Physical { j_r: 0.885, b_r: 60.0, k_s: 105.0, j_w: 0.47, b_w: 0.00287, n_r: 150.0, k_a: 200.0, b_a: 10.0, k_h, b_h }
+    }
+
+    #[test]
+    fn derived_entries_match_hand_computation_for_lr() {
+        // LR: K_h = 175, B_h = 2 (Table I). Values worked by hand:
+        let c = continuous(&table_one(175.0, 2.0), Variant::Derived);
+        let f = &c.f;
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1.0);
+        assert!(close(f[(0, 1)], -105.0 * (0.885 + 0.47) / (0.47 * 0.885))); // −342.0483…
+        assert!(close(f[(0, 1)], -342.048_323_116));
+        assert!(close(f[(0, 2)], 118.644_067_8));
+        assert!(close(f[(0, 3)], 7_118.644_068));
+        assert!(close(f[(2, 0)], 5.0)); // B_a/B_h = 10/2
+        assert!(close(f[(2, 1)], 11.299_435_03)); // B_a/J_r
+        assert!(close(f[(2, 2)], -11.299_435_03));
+        assert!(close(f[(2, 3)], 200.0 - 600.0 / 0.885)); // K_a − B_a B_r/J_r = −477.966…
+        assert!(close(f[(2, 5)], 675.0)); // (175·10 − 200·2)/2
+        assert!(close(f[(3, 3)], -67.796_610_17)); // −B_r/J_r
+        assert!(close(f[(5, 0)], -0.5));
+        assert!(close(f[(5, 5)], -87.5));
+        assert!(close(c.b[(0, 0)], 96.175_531_915));
+        assert!(close(c.g[(2, 0)], -875.0));
+        assert!(close(c.g[(5, 0)], 87.5));
+    }
+
+    #[test]
+    fn appendix_differs_only_in_the_three_printed_entries() {
+        let p = table_one(200.0, 1.2);
+        let d = continuous(&p, Variant::Derived);
+        let a = continuous(&p, Variant::Appendix);
+        let diff = &d.f - &a.f;
+        for i in 0..NC {
+            for j in 0..NC {
+                let expected_diff = matches!((i, j), (2, 0) | (2, 1) | (3, 3));
+                assert_eq!(diff[(i, j)] != 0.0, expected_diff, "entry ({i},{j})");
+            }
+        }
+        assert!((a.f[(2, 0)] - 1.0 / 1.2).abs() < 1e-15);
+        assert!((a.f[(3, 3)] + 1.0 / 0.885).abs() < 1e-15);
+    }
+
+    #[test]
+    fn position_columns_are_structurally_zero() {
+        for variant in [Variant::Derived, Variant::Appendix] {
+            let c = continuous(&table_one(130.0, 1.2), variant);
+            for i in 0..NC {
+                assert_eq!(c.f[(i, 4)], 0.0);
+                assert_eq!(c.f[(i, 6)], 0.0);
+            }
+            let d = discrete(&table_one(130.0, 1.2), variant, 0.005);
+            for i in 0..N {
+                let unit = if i == 4 || i == 6 { 1.0 } else { 0.0 };
+                assert_eq!(d.f[(i, 4)], if i == 4 { 1.0 } else { 0.0 });
+                assert_eq!(d.f[(i, 6)], if i == 6 { unit } else { 0.0 });
+            }
+        }
+    }
+
+    #[test]
+    fn exact_zoh_agrees_with_the_appendix_series() {
+        for (k_h, b_h) in [(175.0, 2.0), (200.0, 1.2), (130.0, 1.2), (400.0, 4.0), (145.0, 1.5)] {
+            for variant in [Variant::Derived, Variant::Appendix] {
+                let c = continuous(&table_one(k_h, b_h), variant);
+                let (phi, gb, gg) = zoh(&c, 0.005);
+                let (phi_s, gb_s, gg_s) = series(&c, 0.005, 10);
+                // Entry-wise, relative to each matrix's largest entry: the
+                // eigenvalues of F T_s are below 0.5 in modulus, so ten terms
+                // leave a truncation error far below 1e-9.
+                for (exact, approx) in [(&phi, &phi_s), (&gb, &gb_s), (&gg, &gg_s)] {
+                    let rel = (exact - approx).max_abs() / exact.max_abs();
+                    assert!(rel < 1e-9, "{variant:?} K_h={k_h}: ZOH vs series differ by {rel:e}");
+                }
+                // And the series with too few terms must not agree: the test can fail.
+                let (phi_2, _, _) = series(&c, 0.005, 2);
+                assert!((&phi - &phi_2).max_abs() / phi.max_abs() > 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn integral_error_row_is_euler_of_the_torque_error() {
+        let d = discrete(&table_one(175.0, 2.0), Variant::Derived, 0.005);
+        assert_eq!(d.f[(7, 1)], -0.005);
+        assert_eq!(d.f[(7, 7)], 1.0);
+        assert_eq!(d.b_d[(7, 0)], 0.005);
+        assert_eq!(d.b[(7, 0)], 0.0);
+    }
+}
