@@ -6,5 +6,10 @@
 //! artifact ([`artifact`]). [`design`] runs the whole pipeline.
 
 pub mod dense;
+pub mod lmi;
 pub mod model;
 pub mod params;
+pub mod rlqr;
+pub mod spectral;
+pub mod structure;
+pub mod uncertainty;

@@ -1,0 +1,350 @@
+//! LMI certificates through clarabel (SDP with PSD cones).
+//!
+//! Nominal mean-square stability of `x⁺ = A_θ x`: coupled Lyapunov
+//! inequalities `P_a ≻ 0`, `P_a − A_aᵀ Ψ_a A_a ≻ 0`, `Ψ_a = Σ_b p_ab P_b`.
+//!
+//! Robust version over `A_a + H_a Δ E_a`, ‖Δ‖ ≤ 1, by the S-procedure
+//! (Petersen's lemma), linear in `(P_a, τ_a)`:
+//!
+//! ```text
+//! [ P_a − τ_a E_aᵀE_a   A_aᵀΨ_a    0       ]
+//! [ Ψ_a A_a             Ψ_a        Ψ_a H_a ]  ≻ 0
+//! [ 0                   H_aᵀΨ_a    τ_a I   ]
+//! ```
+//!
+//! The SDP maximises a common strictness `t` with `tI ⪯ P_a ⪯ I`. Its answer
+//! is not trusted: the returned `P_a, τ_a` are checked independently by a
+//! dense eigen-decomposition in f64, and only that check certifies.
+
+use crate::dense::Mat;
+use crate::spectral;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use std::fmt;
+
+/// Uncertainty of one mode's closed loop: `A_a + H Δ E`, `E = E_F + E_B K_a`.
+#[derive(Debug, Clone)]
+pub struct ClosedLoopUncertainty {
+    pub h: Mat,
+    pub e: Mat,
+}
+
+/// A verified certificate.
+#[derive(Debug, Clone)]
+pub struct Certificate {
+    /// Lyapunov matrices in the original coordinates.
+    pub p: Vec<Mat>,
+    /// S-procedure multipliers (empty for the nominal certificate).
+    pub tau: Vec<f64>,
+    /// Smallest eigenvalue of any certificate block, in balanced coordinates
+    /// with `P_a ⪯ I`: the strictness of the proof (> 0).
+    pub margin: f64,
+    /// The mode whose block sets the margin.
+    pub tightest_mode: usize,
+}
+
+/// Why no certificate was found.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Error {
+    /// The solver found no strictly feasible point, or the check refused it.
+    Infeasible { mode: usize, min_eigenvalue: f64, status: String },
+    /// The solver could not be set up.
+    Solver(String),
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Infeasible { mode, min_eigenvalue, status } => write!(
+                f,
+                "no certificate: the LMI block of mode {mode} has smallest eigenvalue {min_eigenvalue:.3e} ≤ 0 (solver: {status})"
+            ),
+            Error::Solver(s) => write!(f, "SDP solver error: {s}"),
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+/// Upper-triangle, column-major packing with √2 on off-diagonals (clarabel's PSD triangle).
+fn svec_index(i: usize, j: usize) -> usize {
+    let (i, j) = if i <= j { (i, j) } else { (j, i) };
+    j * (j + 1) / 2 + i
+}
+
+fn svec(m: &Mat) -> Vec<f64> {
+    let d = m.rows();
+    let mut v = vec![0.0; d * (d + 1) / 2];
+    for j in 0..d {
+        for i in 0..=j {
+            let scale = if i == j { 1.0 } else { std::f64::consts::SQRT_2 };
+            v[svec_index(i, j)] = scale * 0.5 * (m[(i, j)] + m[(j, i)]);
+        }
+    }
+    v
+}
+
+/// Symmetric basis matrix for the variable of entry (i, j), i ≤ j.
+fn sym_basis(n: usize, i: usize, j: usize) -> Mat {
+    let mut m = Mat::zeros(n, n);
+    m[(i, j)] = 1.0;
+    m[(j, i)] = 1.0;
+    m
+}
+
+/// An SDP in clarabel's form `min qᵀx  s.t. b − A x ∈ K`, built block by block.
+struct Sdp {
+    nvars: usize,
+    triplets: Vec<(usize, usize, f64)>,
+    b: Vec<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+}
+
+impl Sdp {
+    fn new(nvars: usize) -> Self {
+        Self { nvars, triplets: Vec::new(), b: Vec::new(), cones: Vec::new() }
+    }
+
+    /// Add `constant + Σ coef_v x_v ⪰ 0`.
+    fn add_psd(&mut self, constant: &Mat, terms: &[(usize, Mat)]) {
+        let dim = constant.rows();
+        let row0 = self.b.len();
+        self.b.extend(svec(constant));
+        for (var, coef) in terms {
+            for (r, value) in svec(coef).into_iter().enumerate() {
+                if value != 0.0 {
+                    self.triplets.push((row0 + r, *var, -value));
+                }
+            }
+        }
+        self.cones.push(SupportedConeT::PSDTriangleConeT(dim));
+    }
+
+    fn solve(&self, q: &[f64]) -> Result<(Vec<f64>, String), Error> {
+        let m = self.b.len();
+        let mut sorted = self.triplets.clone();
+        sorted.sort_by_key(|&(r, c, _)| (c, r));
+        let mut colptr = vec![0usize; self.nvars + 1];
+        let mut rowval = Vec::with_capacity(sorted.len());
+        let mut nzval = Vec::with_capacity(sorted.len());
+        for &(r, c, v) in &sorted {
+            colptr[c + 1] += 1;
+            rowval.push(r);
+            nzval.push(v);
+        }
+        for c in 0..self.nvars {
+            colptr[c + 1] += colptr[c];
+        }
+        let a = CscMatrix::new(m, self.nvars, colptr, rowval, nzval);
+        let p = CscMatrix::zeros((self.nvars, self.nvars));
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .max_iter(200)
+            .build()
+            .map_err(|e| Error::Solver(format!("{e:?}")))?;
+        let mut solver = DefaultSolver::new(&p, q, &a, &self.b, &self.cones, settings).map_err(|e| Error::Solver(format!("{e:?}")))?;
+        solver.solve();
+        let status = solver.solution.status;
+        let name = format!("{status:?}");
+        match status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok((solver.solution.x.clone(), name)),
+            _ => Ok((Vec::new(), name)),
+        }
+    }
+}
+
+/// Diagonal similarity `x = T x̃` applied to the closed loops and uncertainty.
+fn balance(closed: &[Mat], unc: Option<&[ClosedLoopUncertainty]>, scale: &[f64]) -> (Vec<Mat>, Option<Vec<ClosedLoopUncertainty>>) {
+    let t = Mat::diag(scale);
+    let t_inv = Mat::diag(&scale.iter().map(|s| 1.0 / s).collect::<Vec<_>>());
+    let a = closed.iter().map(|a| t_inv.matmul(a).matmul(&t)).collect();
+    let u = unc.map(|us| us.iter().map(|u| ClosedLoopUncertainty { h: t_inv.matmul(&u.h), e: u.e.matmul(&t) }).collect());
+    (a, u)
+}
+
+/// The certificate block of mode `a` for given `P_b` and `τ_a`.
+fn block(a_cl: &Mat, psi: &Mat, p_a: &Mat, unc: Option<(&ClosedLoopUncertainty, f64)>) -> Mat {
+    match unc {
+        None => (p_a - &a_cl.t().matmul(psi).matmul(a_cl)).symmetrized(),
+        Some((u, tau)) => {
+            let n = p_a.rows();
+            let l = u.h.cols();
+            let mut m = Mat::zeros(2 * n + l, 2 * n + l);
+            m.set_block(0, 0, &(p_a - &u.e.t().matmul(&u.e).scale(tau)));
+            let psi_a = psi.matmul(a_cl);
+            m.set_block(n, 0, &psi_a);
+            m.set_block(0, n, &psi_a.t());
+            m.set_block(n, n, psi);
+            let psi_h = psi.matmul(&u.h);
+            m.set_block(n, 2 * n, &psi_h);
+            m.set_block(2 * n, n, &psi_h.t());
+            m.set_block(2 * n, 2 * n, &Mat::identity(l).scale(tau));
+            m.symmetrized()
+        }
+    }
+}
+
+fn psi_of(p: &[Mat], chain: &Mat, a: usize) -> Mat {
+    let n = p[0].rows();
+    let mut psi = Mat::zeros(n, n);
+    for (b, pb) in p.iter().enumerate() {
+        let w = chain[(a, b)];
+        if w != 0.0 {
+            psi = &psi + &pb.scale(w);
+        }
+    }
+    psi
+}
+
+/// Find and verify a (robust, if `unc` is given) coupled Lyapunov certificate.
+///
+/// `scale` is a diagonal state scaling used to balance the problem (any
+/// positive vector is valid; a good one makes the SDP well conditioned).
+pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>, scale: &[f64]) -> Result<Certificate, Error> {
+    let modes = closed.len();
+    let n = closed[0].rows();
+    let (a_bal, u_bal) = balance(closed, unc, scale);
+    let u_bal = u_bal.as_deref();
+    let nsym = n * (n + 1) / 2;
+    let robust = u_bal.is_some();
+    let tau_var = |a: usize| modes * nsym + a;
+    let t_var = modes * nsym + if robust { modes } else { 0 };
+    let nvars = t_var + 1;
+    let p_var = |a: usize, i: usize, j: usize| a * nsym + svec_index(i, j);
+    let mut sdp = Sdp::new(nvars);
+
+    // Evaluate a block as a linear function of the variables, one basis
+    // matrix at a time (the blocks have no constant term).
+    for a in 0..modes {
+        let zero_p = vec![Mat::zeros(n, n); modes];
+        let dim = if robust { 2 * n + u_bal.unwrap()[a].h.cols() } else { n };
+        let eval = |ps: &[Mat], tau: f64| {
+            let psi = psi_of(ps, chain, a);
+            block(&a_bal[a], &psi, &ps[a], u_bal.map(|u| (&u[a], tau)))
+        };
+        let mut terms = Vec::new();
+        for b in 0..modes {
+            if b != a && chain[(a, b)] == 0.0 {
+                continue;
+            }
+            for j in 0..n {
+                for i in 0..=j {
+                    let mut ps = zero_p.clone();
+                    ps[b] = sym_basis(n, i, j);
+                    terms.push((p_var(b, i, j), eval(&ps, 0.0)));
+                }
+            }
+        }
+        if robust {
+            terms.push((tau_var(a), eval(&zero_p, 1.0)));
+        }
+        terms.push((t_var, Mat::identity(dim).scale(-1.0)));
+        sdp.add_psd(&Mat::zeros(dim, dim), &terms);
+    }
+    // tI ⪯ P_a ⪯ I.
+    for a in 0..modes {
+        let mut lower = Vec::new();
+        let mut upper = Vec::new();
+        for j in 0..n {
+            for i in 0..=j {
+                let basis = sym_basis(n, i, j);
+                lower.push((p_var(a, i, j), basis.clone()));
+                upper.push((p_var(a, i, j), basis.scale(-1.0)));
+            }
+        }
+        lower.push((t_var, Mat::identity(n).scale(-1.0)));
+        sdp.add_psd(&Mat::zeros(n, n), &lower);
+        sdp.add_psd(&Mat::identity(n), &upper);
+    }
+    let mut q = vec![0.0; nvars];
+    q[t_var] = -1.0;
+    let (x, status) = sdp.solve(&q)?;
+    if x.is_empty() {
+        return Err(Error::Infeasible { mode: 0, min_eigenvalue: f64::NAN, status });
+    }
+
+    // Independent check of the solver's answer.
+    let p_bal: Vec<Mat> = (0..modes).map(|a| Mat::from_fn(n, n, |i, j| x[p_var(a, i, j)])).collect();
+    let tau: Vec<f64> = if robust { (0..modes).map(|a| x[tau_var(a)]).collect() } else { Vec::new() };
+    let mut margin = f64::INFINITY;
+    let mut tightest = 0;
+    for a in 0..modes {
+        let psi = psi_of(&p_bal, chain, a);
+        let blk = block(&a_bal[a], &psi, &p_bal[a], u_bal.map(|u| (&u[a], tau[a])));
+        let m = spectral::min_eigenvalue(&blk).min(spectral::min_eigenvalue(&p_bal[a]));
+        if m < margin {
+            margin = m;
+            tightest = a;
+        }
+    }
+    if !(margin > 0.0) {
+        return Err(Error::Infeasible { mode: tightest, min_eigenvalue: margin, status });
+    }
+    // Back to the original coordinates: P = T⁻ᵀ P̃ T⁻¹.
+    let t_inv = Mat::diag(&scale.iter().map(|s| 1.0 / s).collect::<Vec<_>>());
+    let p = p_bal.iter().map(|pb| t_inv.matmul(pb).matmul(&t_inv)).collect();
+    Ok(Certificate { p, tau, margin, tightest_mode: tightest })
+}
+
+/// Check a given certificate's Lyapunov decrease for other closed loops
+/// (f32-rounded gains, vertex models): the smallest eigenvalue of
+/// `P_a − A_aᵀ Ψ_a A_a` in the balanced coordinates (> 0 means covered).
+pub fn lyapunov_decrease(cert: &Certificate, closed: &[Mat], chain: &Mat, scale: &[f64]) -> (f64, usize) {
+    let t = Mat::diag(scale);
+    let (a_bal, _) = balance(closed, None, scale);
+    let p_bal: Vec<Mat> = cert.p.iter().map(|p| t.matmul(p).matmul(&t)).collect();
+    let mut worst = (f64::INFINITY, 0);
+    for a in 0..closed.len() {
+        let psi = psi_of(&p_bal, chain, a);
+        let m = spectral::min_eigenvalue(&block(&a_bal[a], &psi, &p_bal[a], None));
+        if m < worst.0 {
+            worst = (m, a);
+        }
+    }
+    worst
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn svec_packs_upper_triangle_column_major() {
+        let m = Mat::from_rows(&[&[1.0, 2.0, 4.0], &[2.0, 3.0, 5.0], &[4.0, 5.0, 6.0]]);
+        let s2 = std::f64::consts::SQRT_2;
+        assert_eq!(svec(&m), vec![1.0, 2.0 * s2, 3.0, 4.0 * s2, 5.0 * s2, 6.0]);
+    }
+
+    #[test]
+    fn certifies_a_scalar_system_exactly_when_stable() {
+        // x⁺ = a x with one mode: certified iff |a| < 1.
+        let chain = Mat::identity(1);
+        for (a, ok) in [(0.5, true), (0.99, true), (1.01, false), (-1.2, false)] {
+            let r = certify(&[Mat::diag(&[a])], &chain, None, &[1.0]);
+            assert_eq!(r.is_ok(), ok, "a = {a}: {r:?}");
+        }
+    }
+
+    #[test]
+    fn markov_jump_system_stable_in_each_mode_can_fail_mean_square() {
+        // Each mode is stable alone but switching makes the second moment grow:
+        // a classic example (Costa et al.), checked against the operator radius.
+        let a1 = Mat::from_rows(&[&[0.0, 2.0], &[0.0, 0.5]]);
+        let a2 = Mat::from_rows(&[&[0.5, 0.0], &[2.0, 0.0]]);
+        let chain = Mat::from_rows(&[&[0.5, 0.5], &[0.5, 0.5]]);
+        let radius = spectral::mss_radius(&[a1.clone(), a2.clone()], &chain);
+        assert!(radius > 1.0, "radius {radius}");
+        assert!(certify(&[a1, a2], &chain, None, &[1.0, 1.0]).is_err());
+    }
+
+    #[test]
+    fn robust_certificate_respects_the_uncertainty_size() {
+        // x⁺ = (0.6 + δ) x, |δ| ≤ γ: robustly stable iff γ < 0.4.
+        let chain = Mat::identity(1);
+        let a = [Mat::diag(&[0.6])];
+        for (gamma, ok) in [(0.3, true), (0.39, true), (0.41, false), (0.6, false)] {
+            let u = [ClosedLoopUncertainty { h: Mat::diag(&[gamma]), e: Mat::diag(&[1.0]) }];
+            assert_eq!(certify(&a, &chain, Some(&u), &[1.0]).is_ok(), ok, "γ = {gamma}");
+        }
+    }
+}

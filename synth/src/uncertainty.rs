@@ -1,0 +1,214 @@
+//! Norm-bounded uncertainty `[δF δB] = H Δ [E_F E_B]`, ‖Δ‖ ≤ 1 (eq. 12),
+//! derived from physical parameter ranges.
+//!
+//! For each uncertain parameter `p` with relative half-range `r`, the
+//! discretised (reduced) model is evaluated at `p(1 + r)` and `p(1 − r)`; the
+//! half-difference `D = ([F B]⁺ − [F B]⁻)/2` is the perturbation direction,
+//! scaled so that δ ∈ [−1, 1] spans the range. `D = U Σ Vᵀ` is factored as
+//! `(U Σ^½)(δ I)(Σ^½ Vᵀ)`, dropping singular values below
+//! [`RANK_TOLERANCE`] of the largest. Stacking all parameters gives `H`, `E`
+//! and a block-diagonal Δ with norm ≤ 1, inside the unstructured set the
+//! regulator and the S-procedure assume. The linearisation and truncation are
+//! not trusted: the true models at every vertex of the ranges are checked
+//! against the certificate ([`crate::design`]).
+
+use crate::dense::{self, Mat};
+use crate::model::{self, Physical};
+use crate::params::{Ranges, Variant};
+use crate::structure::Split;
+
+/// Singular values of a parameter's perturbation below this fraction of its
+/// largest are dropped.
+pub const RANK_TOLERANCE: f64 = 1e-3;
+
+/// `[δF δB] = H Δ [E_F E_B]` of one mode, on the reduced state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModeUncertainty {
+    pub h: Mat,
+    pub e_f: Mat,
+    pub e_b: Mat,
+}
+
+impl ModeUncertainty {
+    /// Number of uncertainty rows `l`.
+    pub fn rows(&self) -> usize {
+        self.e_f.rows()
+    }
+
+    /// The same uncertainty scaled by `gamma` (ranges × gamma, to first order).
+    pub fn scaled(&self, gamma: f64) -> Self {
+        Self { h: self.h.scale(gamma), e_f: self.e_f.clone(), e_b: self.e_b.clone() }
+    }
+}
+
+/// An uncertain physical parameter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Param {
+    KH,
+    BH,
+    KA,
+    BA,
+    KS,
+    JR,
+    BR,
+    JW,
+    BW,
+}
+
+impl Param {
+    pub fn name(self) -> &'static str {
+        match self {
+            Param::KH => "k_h",
+            Param::BH => "b_h",
+            Param::KA => "k_a",
+            Param::BA => "b_a",
+            Param::KS => "k_s",
+            Param::JR => "j_r",
+            Param::BR => "b_r",
+            Param::JW => "j_w",
+            Param::BW => "b_w",
+        }
+    }
+
+    fn field(self, p: &mut Physical) -> &mut f64 {
+        match self {
+            Param::KH => &mut p.k_h,
+            Param::BH => &mut p.b_h,
+            Param::KA => &mut p.k_a,
+            Param::BA => &mut p.b_a,
+            Param::KS => &mut p.k_s,
+            Param::JR => &mut p.j_r,
+            Param::BR => &mut p.b_r,
+            Param::JW => &mut p.j_w,
+            Param::BW => &mut p.b_w,
+        }
+    }
+}
+
+/// The stated ranges as (parameter, relative half-range), in a fixed order.
+pub fn ranges_list(r: &Ranges) -> Vec<(Param, f64)> {
+    [
+        (Param::KH, r.k_h),
+        (Param::BH, r.b_h),
+        (Param::KA, r.k_a),
+        (Param::BA, r.b_a),
+        (Param::KS, r.k_s),
+        (Param::JR, r.j_r),
+        (Param::BR, r.b_r),
+        (Param::JW, r.j_w),
+        (Param::BW, r.b_w),
+    ]
+    .into_iter()
+    .filter_map(|(p, x)| x.map(|x| (p, x)))
+    .collect()
+}
+
+/// `p` with each listed parameter multiplied by `1 + sign · range`.
+pub fn perturbed(p: &Physical, changes: &[(Param, f64)]) -> Physical {
+    let mut q = *p;
+    for &(param, rel) in changes {
+        *param.field(&mut q) *= 1.0 + rel;
+    }
+    q
+}
+
+fn reduced_fb(p: &Physical, variant: Variant, ts: f64, split: &Split) -> Mat {
+    let d = model::discrete(p, variant, ts);
+    let (f, b) = split.reduce(&d.f, &d.b);
+    f.hstack(&b)
+}
+
+/// Factor `D` (n × (n+m)) as `H E` with `H = U Σ^½`, `E = Σ^½ Vᵀ`.
+fn factor(d: &Mat) -> (Mat, Mat) {
+    let (values, vectors) = dense::symmetric_eigen(&d.matmul(&d.t()));
+    let top = values.first().copied().unwrap_or(0.0).max(0.0);
+    let keep: Vec<usize> = (0..values.len()).filter(|&i| values[i] > 0.0 && values[i].sqrt() >= RANK_TOLERANCE * top.sqrt()).collect();
+    let n = d.rows();
+    let h = Mat::from_fn(n, keep.len(), |i, c| vectors[(i, keep[c])] * values[keep[c]].sqrt().sqrt());
+    // Σ^½ Vᵀ = Σ^-½ Uᵀ D
+    let ut_d = Mat::from_fn(keep.len(), d.cols(), |c, j| (0..n).map(|i| vectors[(i, keep[c])] * d[(i, j)]).sum::<f64>());
+    let e = Mat::from_fn(keep.len(), d.cols(), |c, j| ut_d[(c, j)] / values[keep[c]].sqrt().sqrt());
+    (h, e)
+}
+
+/// Derive per-mode `H, E_F, E_B` on the reduced state from physical ranges.
+pub fn from_ranges(phys: &[Physical], ranges: &[(Param, f64)], variant: Variant, ts: f64, split: &Split) -> Vec<ModeUncertainty> {
+    let nr = split.kept.len();
+    phys.iter()
+        .map(|p| {
+            let mut hs: Vec<Mat> = Vec::new();
+            let mut es: Vec<Mat> = Vec::new();
+            for &(param, r) in ranges {
+                let plus = reduced_fb(&perturbed(p, &[(param, r)]), variant, ts, split);
+                let minus = reduced_fb(&perturbed(p, &[(param, -r)]), variant, ts, split);
+                let d = (&plus - &minus).scale(0.5);
+                let (h, e) = factor(&d);
+                if h.cols() > 0 {
+                    hs.push(h);
+                    es.push(e);
+                }
+            }
+            let l: usize = es.iter().map(|e| e.rows()).sum();
+            let mut h = Mat::zeros(nr, l);
+            let mut e = Mat::zeros(l, nr + 1);
+            let mut at = 0;
+            for (hi, ei) in hs.iter().zip(&es) {
+                h.set_block(0, at, hi);
+                e.set_block(at, 0, ei);
+                at += ei.rows();
+            }
+            ModeUncertainty { h, e_f: e.block(0, 0, l, nr), e_b: e.block(0, nr, l, 1) }
+        })
+        .collect()
+}
+
+/// Raw `H` (8×l), `E_F` (l×8), `E_B` (l×1) restricted to the kept states.
+/// Fails (naming the column) when `E_F` weighs a free integrator, which
+/// would make the reduced model inexact.
+pub fn from_raw(h: &Mat, e_f: &Mat, e_b: &Mat, split: &Split, modes: usize) -> Result<Vec<ModeUncertainty>, String> {
+    for &j in &split.free {
+        for r in 0..e_f.rows() {
+            if e_f[(r, j)] != 0.0 {
+                return Err(format!("e_f[{r}][{j}] weighs the free integrator `{}`; uncertainty on absolute angles is not modelled (set it to 0)", model::STATE_NAMES[j]));
+            }
+        }
+    }
+    let l: Vec<usize> = (0..e_f.rows()).collect();
+    let u = ModeUncertainty { h: h.select(&split.kept, &l), e_f: e_f.select(&l, &split.kept), e_b: e_b.clone() };
+    Ok(vec![u; modes])
+}
+
+/// Every vertex of the ranges: `2^k` sign patterns, each applied to all modes.
+pub fn vertices(ranges: &[(Param, f64)]) -> Vec<Vec<(Param, f64)>> {
+    let k = ranges.len();
+    (0..1usize << k)
+        .map(|mask| ranges.iter().enumerate().map(|(i, &(p, r))| (p, if mask >> i & 1 == 1 { r } else { -r })).collect())
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn factor_reproduces_a_rank_two_perturbation() {
+        let u = Mat::from_rows(&[&[1.0, 0.0], &[0.0, 2.0], &[1.0, 1.0]]);
+        let v = Mat::from_rows(&[&[0.5, 0.0, 1.0, 0.0], &[0.0, 3.0, 0.0, 1.0]]);
+        let d = u.matmul(&v);
+        let (h, e) = factor(&d);
+        assert_eq!(h.cols(), 2);
+        assert!((&h.matmul(&e) - &d).max_abs() < 1e-12 * d.max_abs());
+        // Balanced factors: ‖H‖ and ‖E‖ carry the same singular values.
+        let hh = h.t().matmul(&h);
+        let ee = e.matmul(&e.t());
+        assert!((&hh - &ee).max_abs() < 1e-10 * hh.max_abs());
+    }
+
+    #[test]
+    fn vertices_cover_all_sign_patterns() {
+        let v = vertices(&[(Param::KH, 0.2), (Param::BH, 0.3)]);
+        assert_eq!(v.len(), 4);
+        assert!(v.contains(&vec![(Param::KH, -0.2), (Param::BH, 0.3)]));
+        assert!(v.contains(&vec![(Param::KH, 0.2), (Param::BH, -0.3)]));
+    }
+}
