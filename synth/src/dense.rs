@@ -294,6 +294,21 @@ impl Cholesky {
         x
     }
 
+    /// `L⁻¹` by forward substitution.
+    pub fn lower_inverse(&self, n: usize) -> Mat {
+        let mut x = Mat::identity(n);
+        for c in 0..n {
+            for i in 0..n {
+                let mut s = x[(i, c)];
+                for k in 0..i {
+                    s -= self.l[(i, k)] * x[(k, c)];
+                }
+                x[(i, c)] = s / self.l[(i, i)];
+            }
+        }
+        x
+    }
+
     pub fn inverse(&self) -> Mat {
         self.solve(&Mat::identity(self.l.rows))
     }

@@ -140,10 +140,18 @@ impl Sdp {
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
             .max_iter(200)
+            // Only a strictly feasible point is needed: the check below
+            // verifies it independently, so moderate tolerances suffice.
+            .tol_gap_abs(1e-7)
+            .tol_gap_rel(1e-7)
+            .tol_feas(1e-7)
             .build()
             .map_err(|e| Error::Solver(format!("{e:?}")))?;
         let mut solver = DefaultSolver::new(&p, q, &a, &self.b, &self.cones, settings).map_err(|e| Error::Solver(format!("{e:?}")))?;
         solver.solve();
+        if std::env::var_os("EXO_SDP_DEBUG").is_some() {
+            eprintln!("sdp: {} vars, {} rows, {} iterations, {:?}", self.nvars, m, solver.info.iterations, solver.solution.status);
+        }
         let status = solver.solution.status;
         let name = format!("{status:?}");
         match status {
@@ -286,22 +294,67 @@ pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]
     Ok(Certificate { p, tau, margin, tightest_mode: tightest })
 }
 
-/// Check a given certificate's Lyapunov decrease for other closed loops
-/// (f32-rounded gains, vertex models): the smallest eigenvalue of
-/// `P_a − A_aᵀ Ψ_a A_a` in the balanced coordinates (> 0 means covered).
-pub fn lyapunov_decrease(cert: &Certificate, closed: &[Mat], chain: &Mat, scale: &[f64]) -> (f64, usize) {
+/// Check a given certificate `(P_a, τ_a)` against other closed loops (f32-rounded
+/// gains, vertex models) and uncertainty: the smallest eigenvalue of any block
+/// in the balanced coordinates, and its mode (> 0 means the proof holds).
+/// With `unc = None` this is the Lyapunov decrease `P_a − A_aᵀ Ψ_a A_a`.
+pub fn verify(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>, scale: &[f64]) -> (f64, usize) {
     let t = Mat::diag(scale);
-    let (a_bal, _) = balance(closed, None, scale);
+    let (a_bal, u_bal) = balance(closed, unc, scale);
     let p_bal: Vec<Mat> = cert.p.iter().map(|p| t.matmul(p).matmul(&t)).collect();
     let mut worst = (f64::INFINITY, 0);
     for a in 0..closed.len() {
         let psi = psi_of(&p_bal, chain, a);
-        let m = spectral::min_eigenvalue(&block(&a_bal[a], &psi, &p_bal[a], None));
+        let u = match (&u_bal, cert.tau.get(a)) {
+            (Some(us), Some(&tau)) => Some((&us[a], tau)),
+            _ => None,
+        };
+        let blk = block(&a_bal[a], &psi, &p_bal[a], u);
+        let m = spectral::min_eigenvalue(&blk).min(spectral::min_eigenvalue(&p_bal[a]));
         if m < worst.0 {
             worst = (m, a);
         }
     }
     worst
+}
+
+/// Largest γ for which the robust certificate `(P_a, τ_a)`, unchanged, still
+/// proves robust stability with the uncertainty `H` scaled by γ.
+///
+/// The block is `M(γ) = M₀ + γ N` (γ multiplies the `Ψ_a H_a` blocks only),
+/// so it stays positive definite up to `γ* = 1/λ_max(L⁻¹ N L⁻ᵀ)`, `M₀ = L Lᵀ`.
+/// A lower bound on the best γ over all certificates (τ is not re-optimised).
+pub fn certified_scale(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: &[ClosedLoopUncertainty], scale: &[f64]) -> f64 {
+    let t = Mat::diag(scale);
+    let (a_bal, u_bal) = balance(closed, Some(unc), scale);
+    let u_bal = u_bal.unwrap_or_default();
+    let p_bal: Vec<Mat> = cert.p.iter().map(|p| t.matmul(p).matmul(&t)).collect();
+    let mut gamma = f64::INFINITY;
+    for a in 0..closed.len() {
+        let psi = psi_of(&p_bal, chain, a);
+        let tau = cert.tau.get(a).copied().unwrap_or(0.0);
+        let zero_h = ClosedLoopUncertainty { h: u_bal[a].h.scale(0.0), e: u_bal[a].e.clone() };
+        let m0 = block(&a_bal[a], &psi, &p_bal[a], Some((&zero_h, tau)));
+        let m1 = block(&a_bal[a], &psi, &p_bal[a], Some((&u_bal[a], tau)));
+        let nmat = &m1 - &m0;
+        let Some(chol) = crate::dense::Cholesky::new(&m0) else {
+            return 0.0;
+        };
+        // L⁻¹ N L⁻ᵀ via two triangular solves: X = M₀⁻¹ N has the same
+        // eigenvalues; form the symmetric version explicitly.
+        let l_inv = chol_lower_inverse(&chol, m0.rows());
+        let sym = l_inv.matmul(&nmat).matmul(&l_inv.t());
+        let top = spectral::symmetric_eigenvalues(&sym).and_then(|v| v.last().copied()).unwrap_or(f64::INFINITY);
+        if top > 0.0 {
+            gamma = gamma.min(1.0 / top);
+        }
+    }
+    gamma
+}
+
+/// `L⁻¹` of a Cholesky factor, column by column.
+fn chol_lower_inverse(chol: &crate::dense::Cholesky, n: usize) -> Mat {
+    chol.lower_inverse(n)
 }
 
 #[cfg(test)]

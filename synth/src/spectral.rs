@@ -55,21 +55,31 @@ pub fn singular_values(m: &Mat) -> Option<Vec<f64>> {
     to_faer(m).singular_values().ok()
 }
 
-/// One PBH test result: eigenvalue λ of F and σ_min([λI − F, B]) relative to ‖[F B]‖₂.
+/// One PBH test result at a distinct eigenvalue λ of F.
 #[derive(Debug, Clone, Copy)]
 pub struct Pbh {
     pub eigenvalue: Eig,
+    /// σ_min([λI − F, B]) relative to ‖[F B]‖₂.
     pub relative_sigma_min: f64,
+    /// How many singular values of `[λI − F, B]` fall below [`PBH_TOLERANCE`]:
+    /// the number of uncontrollable modes at λ.
+    pub deficiency: usize,
 }
 
-/// Popov–Belevitch–Hautus test at every eigenvalue of F.
+/// Popov–Belevitch–Hautus test at every distinct eigenvalue of F
+/// (eigenvalues closer than 1e-7 count as one).
 pub fn pbh(f: &Mat, b: &Mat) -> Option<Vec<Pbh>> {
     let n = f.rows();
     let m = b.cols();
     let scale = singular_values(&f.hstack(b))?.first().copied().unwrap_or(1.0).max(f64::MIN_POSITIVE);
-    let eigs = eigenvalues(f)?;
-    let mut out = Vec::with_capacity(n);
-    for &(re, im) in &eigs {
+    let mut distinct: Vec<Eig> = Vec::new();
+    for e in eigenvalues(f)? {
+        if !distinct.iter().any(|d| (d.0 - e.0).hypot(d.1 - e.1) < 1e-7) {
+            distinct.push(e);
+        }
+    }
+    let mut out = Vec::with_capacity(distinct.len());
+    for &(re, im) in &distinct {
         let lambda = c64::new(re, im);
         let test = faer::Mat::<c64>::from_fn(n, n + m, |i, j| {
             if j < n {
@@ -81,7 +91,34 @@ pub fn pbh(f: &Mat, b: &Mat) -> Option<Vec<Pbh>> {
         });
         let sv = test.singular_values().ok()?;
         let smin = sv.last().copied().unwrap_or(0.0);
-        out.push(Pbh { eigenvalue: (re, im), relative_sigma_min: smin / scale });
+        let deficiency = sv.iter().filter(|&&s| s / scale < PBH_TOLERANCE).count();
+        out.push(Pbh { eigenvalue: (re, im), relative_sigma_min: smin / scale, deficiency });
+    }
+    Some(out)
+}
+
+/// Left null vectors `w` of `[I − F, B]` (`wᵀF = wᵀ`, `wᵀB = 0`): linear
+/// combinations of the state that no input can change, one per uncontrollable
+/// unit eigenvalue. Unit 2-norm each.
+pub fn conserved_quantities(f: &Mat, b: &Mat) -> Option<Vec<Vec<f64>>> {
+    let n = f.rows();
+    let m = b.cols();
+    let test = faer::Mat::<f64>::from_fn(n, n + m, |i, j| {
+        if j < n {
+            (if i == j { 1.0 } else { 0.0 }) - f[(i, j)]
+        } else {
+            b[(i, j - n)]
+        }
+    });
+    let scale = singular_values(&f.hstack(b))?.first().copied().unwrap_or(1.0).max(f64::MIN_POSITIVE);
+    let svd = test.svd().ok()?;
+    let s = svd.S().column_vector();
+    let u = svd.U();
+    let mut out = Vec::new();
+    for k in 0..n.min(s.nrows()) {
+        if s[k] / scale < PBH_TOLERANCE {
+            out.push((0..n).map(|i| u[(i, k)]).collect());
+        }
     }
     Some(out)
 }
@@ -121,18 +158,59 @@ pub fn second_moment_operator(closed: &[Mat], p: &Mat) -> Mat {
 /// Largest operator size handled by a dense eigen-decomposition.
 const DENSE_MSS_LIMIT: usize = 1600;
 
+/// The second-moment operator restricted to symmetric matrices, in the
+/// basis `{E_ij + E_ji}_{i≤j}` of each mode: `T(X)_b = Σ_a p_ab A_a X_a A_aᵀ`.
+/// It maps the PSD cone into itself, so its spectral radius is attained on
+/// symmetric matrices (Krein–Rutman) and equals that of the full operator,
+/// at a third of the size.
+pub fn symmetric_second_moment_operator(closed: &[Mat], p: &Mat) -> Mat {
+    let modes = closed.len();
+    let n = closed[0].rows();
+    let ns = n * (n + 1) / 2;
+    let index = |i: usize, j: usize| if i <= j { j * (j + 1) / 2 + i } else { i * (i + 1) / 2 + j };
+    let mut op = Mat::zeros(modes * ns, modes * ns);
+    for a in 0..modes {
+        let aa = &closed[a];
+        for j in 0..n {
+            for i in 0..=j {
+                // A (E_ij + E_ji) Aᵀ = a_i a_jᵀ + a_j a_iᵀ (a_k = column k of A),
+                // or a_i a_iᵀ for the diagonal basis element E_ii.
+                let col = index(i, j);
+                for r in 0..n {
+                    for c in 0..=r {
+                        let mut v = aa[(r, i)] * aa[(c, j)];
+                        if i != j {
+                            v += aa[(r, j)] * aa[(c, i)];
+                        }
+                        if v == 0.0 {
+                            continue;
+                        }
+                        // Coordinates in the same basis: an off-diagonal entry
+                        // value v belongs to E_rc + E_cr with weight v.
+                        for b in 0..modes {
+                            let pab = p[(a, b)];
+                            if pab != 0.0 {
+                                op[(b * ns + index(r, c), a * ns + col)] += pab * v;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    op
+}
+
 /// Spectral radius of the second-moment operator: the closed loop is
 /// mean-square stable iff it is below 1.
 ///
-/// Up to [`DENSE_MSS_LIMIT`] unknowns the operator is decomposed densely;
-/// beyond that (only in scaling benchmarks) the growth rate of the operator
-/// applied to the identity is measured instead: the operator maps positive
-/// semidefinite matrices to positive semidefinite ones, so its spectral
-/// radius is the growth rate of `Tᵏ(I)` (Krein–Rutman).
+/// Up to [`DENSE_MSS_LIMIT`] unknowns the symmetric restriction is
+/// decomposed densely; beyond that (only in scaling benchmarks) the growth
+/// rate of the operator applied to the identity is measured instead.
 pub fn mss_radius(closed: &[Mat], p: &Mat) -> f64 {
     let n = closed[0].rows();
-    if closed.len() * n * n <= DENSE_MSS_LIMIT {
-        spectral_radius(&second_moment_operator(closed, p))
+    if closed.len() * n * (n + 1) / 2 <= DENSE_MSS_LIMIT {
+        spectral_radius(&symmetric_second_moment_operator(closed, p))
     } else {
         mss_radius_by_iteration(closed, p, 4000)
     }
@@ -167,4 +245,28 @@ pub fn mss_radius_by_iteration(closed: &[Mat], p: &Mat, steps: usize) -> f64 {
         x = next.iter().map(|m| m.scale(1.0 / t)).collect();
     }
     (log_growth / (steps - burn_in) as f64).exp()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn symmetric_restriction_has_the_full_operators_radius() {
+        let a1 = Mat::from_rows(&[&[0.9, 0.3, 0.0], &[-0.2, 0.7, 0.1], &[0.0, 0.4, -0.5]]);
+        let a2 = Mat::from_rows(&[&[0.2, -0.8, 0.1], &[0.5, 0.6, 0.0], &[0.3, 0.0, 0.95]]);
+        let p = Mat::from_rows(&[&[0.7, 0.3], &[0.4, 0.6]]);
+        let full = spectral_radius(&second_moment_operator(&[a1.clone(), a2.clone()], &p));
+        let sym = spectral_radius(&symmetric_second_moment_operator(&[a1.clone(), a2.clone()], &p));
+        let iter = mss_radius_by_iteration(&[a1, a2], &p, 4000);
+        assert!((full - sym).abs() < 1e-12, "{full} vs {sym}");
+        assert!((full - iter).abs() < 1e-6, "{full} vs {iter}");
+    }
+
+    #[test]
+    fn one_mode_radius_is_the_square_of_the_spectral_radius() {
+        let a = Mat::from_rows(&[&[0.5, 1.0], &[0.0, -0.8]]);
+        let r = mss_radius(&[a], &Mat::identity(1));
+        assert!((r - 0.64).abs() < 1e-12);
+    }
 }

@@ -3,28 +3,34 @@
 //!
 //! A *free integrator* is a state `j` whose column of `F` is the unit vector
 //! `e_j` in every mode: it accumulates other states but feeds nothing back
-//! (the absolute angles φ_r, φ_h). The remaining states form an exact
-//! subsystem, on which the regulator is synthesised and proved; the shipped
-//! gain has zeros on the free integrators, so the robot follows the human
-//! wherever it goes instead of regulating absolute angles.
+//! (the absolute angles φ_r, φ_h, and the integral error e). A free
+//! integrator is *excluded* from synthesis when it takes part in a conserved
+//! quantity (a left null vector of `[I − F, B]`, i.e. an uncontrollable unit
+//! eigenvalue: the human equilibrium and, in the derived model, eq. (1)
+//! itself), or when the state weight does not weigh it. The remaining states
+//! form an exact subsystem (the excluded columns feed nothing), on which the
+//! regulator is synthesised and proved; the shipped gain has zeros on the
+//! excluded states, so the robot follows the human wherever it goes instead
+//! of regulating absolute angles.
 
 use crate::dense::Mat;
-use crate::spectral::{self, Eig, PBH_TOLERANCE};
+use crate::spectral::{self, Eig};
 
-/// The split of the state into synthesised and free-integrator states.
+/// The split of the state into synthesised and excluded states.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Split {
     /// Indices of the states the regulator acts on, ascending.
     pub kept: Vec<usize>,
-    /// Indices of the free integrators, ascending.
+    /// Indices of the excluded free integrators, ascending.
     pub free: Vec<usize>,
+    /// Every free integrator (kept or not), ascending.
+    pub integrators: Vec<usize>,
 }
 
-/// Find the free integrators of a set of per-mode state matrices.
-///
-/// Repeats until nothing changes: once a free integrator is removed, a state
-/// that only fed it becomes one too (if its own column is then a unit vector).
-pub fn split(f_modes: &[Mat]) -> Split {
+/// States whose column is a unit vector in every mode, repeated until
+/// nothing changes (once one is set aside, a state that only fed it may
+/// become one too).
+pub fn free_integrators(f_modes: &[Mat]) -> Vec<usize> {
     let n = f_modes[0].rows();
     let mut free = vec![false; n];
     loop {
@@ -43,7 +49,34 @@ pub fn split(f_modes: &[Mat]) -> Split {
             break;
         }
     }
-    Split { kept: (0..n).filter(|&j| !free[j]).collect(), free: (0..n).filter(|&j| free[j]).collect() }
+    (0..n).filter(|&j| free[j]).collect()
+}
+
+/// States that take part in a conserved quantity of any mode (entry above
+/// 1e-6 of a unit left null vector of `[I − F, B]`).
+pub fn in_conserved_quantities(f_modes: &[Mat], b_modes: &[Mat]) -> Option<Vec<usize>> {
+    let n = f_modes[0].rows();
+    let mut involved = vec![false; n];
+    for (f, b) in f_modes.iter().zip(b_modes) {
+        for w in spectral::conserved_quantities(f, b)? {
+            for (j, wj) in w.iter().enumerate() {
+                if wj.abs() > 1e-6 {
+                    involved[j] = true;
+                }
+            }
+        }
+    }
+    Some((0..n).filter(|&j| involved[j]).collect())
+}
+
+/// Split the state: free integrators that are in a conserved quantity or
+/// carry no weight (`weighted[j]` false) are excluded.
+pub fn split(f_modes: &[Mat], b_modes: &[Mat], weighted: &[bool]) -> Option<Split> {
+    let n = f_modes[0].rows();
+    let integrators = free_integrators(f_modes);
+    let conserved = in_conserved_quantities(f_modes, b_modes)?;
+    let free: Vec<usize> = integrators.iter().copied().filter(|j| conserved.contains(j) || !weighted[*j]).collect();
+    Some(Split { kept: (0..n).filter(|j| !free.contains(j)).collect(), free, integrators })
 }
 
 impl Split {
@@ -68,10 +101,13 @@ impl Split {
 /// What the structural analysis found in one mode.
 #[derive(Debug, Clone)]
 pub struct ModeReport {
-    /// Eigenvalues of the full model that fail the PBH test.
-    pub uncontrollable_full: Vec<Eig>,
-    /// Eigenvalues of the reduced model that fail the PBH test (should be none).
-    pub uncontrollable_reduced: Vec<Eig>,
+    /// Eigenvalues of the full model that fail the PBH test, with the
+    /// number of uncontrollable modes at each.
+    pub uncontrollable_full: Vec<(Eig, usize)>,
+    /// The same for the reduced model (must be empty).
+    pub uncontrollable_reduced: Vec<(Eig, usize)>,
+    /// Conserved quantities of the full model (left null vectors at λ = 1).
+    pub conserved: Vec<Vec<f64>>,
     /// Smallest relative PBH σ_min over the reduced model's eigenvalues.
     pub reduced_pbh_margin: f64,
     /// Open-loop eigenvalues of the reduced discrete model.
@@ -83,10 +119,11 @@ pub fn analyse_mode(f: &Mat, b: &Mat, split: &Split) -> Option<ModeReport> {
     let full = spectral::pbh(f, b)?;
     let (fr, br) = split.reduce(f, b);
     let reduced = spectral::pbh(&fr, &br)?;
-    let failing = |tests: &[spectral::Pbh]| tests.iter().filter(|t| t.relative_sigma_min < PBH_TOLERANCE).map(|t| t.eigenvalue).collect::<Vec<_>>();
+    let failing = |tests: &[spectral::Pbh]| tests.iter().filter(|t| t.deficiency > 0).map(|t| (t.eigenvalue, t.deficiency)).collect::<Vec<_>>();
     Some(ModeReport {
         uncontrollable_full: failing(&full),
         uncontrollable_reduced: failing(&reduced),
+        conserved: spectral::conserved_quantities(f, b)?,
         reduced_pbh_margin: reduced.iter().map(|t| t.relative_sigma_min).fold(f64::INFINITY, f64::min),
         open_loop: spectral::eigenvalues(&fr)?,
     })
@@ -100,16 +137,22 @@ mod tests {
     fn finds_free_integrators_generically() {
         // x0 feeds x1; x2 integrates x0 and feeds nothing; x3 integrates x2.
         let f = Mat::from_rows(&[&[0.9, 0.0, 0.0, 0.0], &[0.1, 0.8, 0.0, 0.0], &[0.2, 0.0, 1.0, 0.0], &[0.0, 0.0, 0.3, 1.0]]);
-        let s = split(&[f.clone()]);
         // x3 is free at once; then x2 only feeds x3 and has a unit diagonal.
-        assert_eq!(s.free, vec![2, 3]);
-        assert_eq!(s.kept, vec![0, 1]);
-        // A state free in one mode but not another is kept.
+        assert_eq!(free_integrators(&[f.clone()]), vec![2, 3]);
+        // A state free in one mode but not another is not free.
         let mut g = f.clone();
         g[(0, 3)] = 0.5;
-        let s2 = split(&[f, g]);
-        // x3 now feeds x0 in the second mode, and x2 feeds the kept x3.
-        assert!(s2.free.is_empty());
+        // x3 now feeds x0 in the second mode, and x2 feeds x3.
+        assert!(free_integrators(&[f, g]).is_empty());
+    }
+
+    #[test]
+    fn a_reachable_integrator_is_kept_only_when_weighted() {
+        // x1 integrates x0 (like e integrates τ_r): reachable, feeds nothing.
+        let f = Mat::from_rows(&[&[0.5, 0.0], &[0.1, 1.0]]);
+        let b = Mat::from_rows(&[&[1.0], &[0.0]]);
+        assert_eq!(split(&[f.clone()], &[b.clone()], &[true, true]).unwrap().free, Vec::<usize>::new());
+        assert_eq!(split(&[f], &[b], &[true, false]).unwrap().free, vec![1]);
     }
 
     #[test]
@@ -117,10 +160,14 @@ mod tests {
         // x1 is a decoupled integrator that the input cannot reach.
         let f = Mat::from_rows(&[&[0.5, 0.0], &[0.0, 1.0]]);
         let b = Mat::from_rows(&[&[1.0], &[0.0]]);
-        let s = Split { kept: vec![0], free: vec![1] };
+        let s = split(&[f.clone()], &[b.clone()], &[true, true]).unwrap();
+        assert_eq!(s.free, vec![1], "in a conserved quantity, so excluded even though weighted");
         let r = analyse_mode(&f, &b, &s).unwrap();
         assert_eq!(r.uncontrollable_full.len(), 1);
-        assert!((r.uncontrollable_full[0].0 - 1.0).abs() < 1e-12);
+        assert!((r.uncontrollable_full[0].0 .0 - 1.0).abs() < 1e-12);
+        assert_eq!(r.uncontrollable_full[0].1, 1);
         assert!(r.uncontrollable_reduced.is_empty());
+        assert_eq!(r.conserved.len(), 1);
+        assert!((r.conserved[0][1].abs() - 1.0).abs() < 1e-12);
     }
 }

@@ -1,0 +1,487 @@
+//! The whole compilation: subject → model → structure → uncertainty →
+//! regulator (with the μ choice) → proofs. Nothing here writes files; a
+//! [`Design`] exists only if every proof passed.
+
+use crate::dense::{Cholesky, Mat};
+use crate::lmi::{self, ClosedLoopUncertainty};
+use crate::model::{self, Physical, N};
+use crate::params::{MethodSetting, MuSetting, MuWord, ParamError, Subject, Uncertainty};
+use crate::rlqr::{self, ModeSystem, Mu};
+use crate::spectral;
+use crate::structure::{self, ModeReport, Split};
+use crate::uncertainty::{self, ModeUncertainty, Param};
+use std::fmt;
+use std::time::{Duration, Instant};
+
+/// Candidate penalties of the `mu = "auto"` search (decades; `inf` last).
+pub fn mu_candidates() -> Vec<Mu> {
+    let mut v: Vec<Mu> = (-2..=12).map(|e| Mu::Finite(10f64.powi(e))).collect();
+    v.push(Mu::Infinite);
+    v
+}
+
+/// One row of the μ trade-off table.
+#[derive(Debug, Clone)]
+pub struct MuCandidate {
+    pub mu: Mu,
+    /// `Err` text when the recursion failed at this μ.
+    pub outcome: Result<MuOutcome, String>,
+}
+
+#[derive(Debug, Clone)]
+pub struct MuOutcome {
+    pub mss_radius: f64,
+    /// Verified robust certificate margin, `None` when not certified.
+    pub robust_margin: Option<f64>,
+    pub iterations: u32,
+}
+
+/// The model-side facts a report shows.
+#[derive(Debug, Clone)]
+pub struct Analysis {
+    pub phys: Vec<Physical>,
+    pub discrete: Vec<model::Discrete>,
+    pub split: Split,
+    pub modes: Vec<ModeReport>,
+    pub uncertainty: Vec<ModeUncertainty>,
+    pub ranges: Vec<(Param, f64)>,
+}
+
+/// What the vertex check found.
+#[derive(Debug, Clone, Copy)]
+pub struct VertexCheck {
+    pub count: usize,
+    /// Smallest Lyapunov decrease of the robust certificate over all vertices.
+    pub worst_decrease: f64,
+}
+
+/// Every proof that passed.
+#[derive(Debug, Clone)]
+pub struct Proofs {
+    pub mss_radius: f64,
+    pub mss_radius_f32: f64,
+    pub nominal: lmi::Certificate,
+    pub nominal_f32: lmi::Certificate,
+    pub robust: lmi::Certificate,
+    pub robust_f32: lmi::Certificate,
+    /// Largest γ with the uncertainty scaled by γ still certified (f32 gains).
+    pub uncertainty_scale: f64,
+    pub vertices: Option<VertexCheck>,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Timings {
+    pub model: Duration,
+    pub mu_search: Duration,
+    pub recursion: Duration,
+    pub proofs: Duration,
+    pub total: Duration,
+}
+
+/// A compiled and proven design.
+#[derive(Debug, Clone)]
+pub struct Design {
+    pub subject: Subject,
+    pub analysis: Analysis,
+    pub method: MethodSetting,
+    pub mu: Mu,
+    pub mu_table: Vec<MuCandidate>,
+    pub solution: rlqr::Solution,
+    /// Gains on the full 8-state vector (zeros on free integrators).
+    pub k: Vec<[f64; N]>,
+    /// The same, rounded to the f32 the runtime uses.
+    pub k_f32: Vec<[f32; N]>,
+    pub proofs: Proofs,
+    pub timings: Timings,
+}
+
+/// Why a design was refused.
+#[derive(Debug, Clone)]
+pub enum DesignError {
+    Params(ParamError),
+    /// A setting is inconsistent with the model's structure.
+    Setting { key: String, rule: String },
+    /// A mode's synthesised subsystem is not controllable.
+    Uncontrollable { mode: String, eigenvalue: (f64, f64) },
+    Recursion { mu: Mu, error: rlqr::Error, mode_names: Vec<String> },
+    /// A proof failed (named), in a named mode if it is mode-specific.
+    Proof { proof: &'static str, mode: Option<String>, detail: String },
+}
+
+impl fmt::Display for DesignError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DesignError::Params(e) => write!(f, "{e}"),
+            DesignError::Setting { key, rule } => write!(f, "`{key}`: {rule}"),
+            DesignError::Uncontrollable { mode, eigenvalue } => write!(
+                f,
+                "mode {mode}: the synthesised subsystem is uncontrollable at eigenvalue {:.6}{:+.6}i (PBH)",
+                eigenvalue.0, eigenvalue.1
+            ),
+            DesignError::Recursion { mu, error, mode_names } => {
+                let text = error.to_string();
+                let named = mode_names.iter().enumerate().fold(text, |t, (i, name)| t.replace(&format!("mode {i}"), &format!("mode {name}")));
+                write!(f, "R-LQR recursion at μ = {mu}: {named}")
+            }
+            DesignError::Proof { proof, mode, detail } => match mode {
+                Some(m) => write!(f, "proof `{proof}` failed in mode {m}: {detail}"),
+                None => write!(f, "proof `{proof}` failed: {detail}"),
+            },
+        }
+    }
+}
+
+impl std::error::Error for DesignError {}
+
+impl From<ParamError> for DesignError {
+    fn from(e: ParamError) -> Self {
+        DesignError::Params(e)
+    }
+}
+
+/// Matrix of a nested Vec.
+fn mat_of(rows: &[Vec<f64>]) -> Mat {
+    let c = rows.first().map_or(0, |r| r.len());
+    Mat::from_fn(rows.len(), c, |i, j| rows[i][j])
+}
+
+/// Build the model, find its structure and the uncertainty.
+pub fn analyse(s: &Subject) -> Result<Analysis, DesignError> {
+    let phys = Physical::of_subject(s);
+    let variant = s.model.variant;
+    let ts = s.model.ts_s;
+    let discrete: Vec<model::Discrete> = phys.iter().map(|p| model::discrete(p, variant, ts)).collect();
+    let f_modes: Vec<Mat> = discrete.iter().map(|d| d.f.clone()).collect();
+    let b_modes: Vec<Mat> = discrete.iter().map(|d| d.b.clone()).collect();
+    let q = mat_of(&s.q_matrix());
+    let weighted: Vec<bool> = (0..N).map(|j| (0..N).any(|i| q[(i, j)] != 0.0)).collect();
+    let split = structure::split(&f_modes, &b_modes, &weighted).ok_or_else(|| DesignError::Proof {
+        proof: "structure",
+        mode: None,
+        detail: "singular value decomposition failed".into(),
+    })?;
+    let mut modes = Vec::new();
+    for (a, d) in discrete.iter().enumerate() {
+        let r = structure::analyse_mode(&d.f, &d.b, &split).ok_or_else(|| DesignError::Proof {
+            proof: "structure",
+            mode: Some(s.human.modes[a].clone()),
+            detail: "eigenvalue computation failed".into(),
+        })?;
+        if let Some(&(eig, _)) = r.uncontrollable_reduced.first() {
+            return Err(DesignError::Uncontrollable { mode: s.human.modes[a].clone(), eigenvalue: eig });
+        }
+        modes.push(r);
+    }
+    let (uncertainty, ranges) = match &s.robust.uncertainty {
+        Uncertainty::None => (Vec::new(), Vec::new()),
+        Uncertainty::Ranges(r) => {
+            let list = uncertainty::ranges_list(r);
+            (uncertainty::from_ranges(&phys, &list, variant, ts, &split), list)
+        }
+        Uncertainty::Raw { h, e_f, e_b } => {
+            let u = uncertainty::from_raw(&mat_of(h), &mat_of(e_f), &mat_of(e_b), &split, phys.len())
+                .map_err(|rule| DesignError::Setting { key: "robust.uncertainty".into(), rule })?;
+            (u, Vec::new())
+        }
+    };
+    Ok(Analysis { phys, discrete, split, modes, uncertainty, ranges })
+}
+
+/// Reduced state weight; refuses weight on free integrators and a Q that is
+/// not positive definite on the synthesised states.
+fn reduced_q(s: &Subject, split: &Split) -> Result<Mat, DesignError> {
+    let q = mat_of(&s.q_matrix());
+    for &j in &split.free {
+        for i in 0..N {
+            if q[(i, j)] != 0.0 || q[(j, i)] != 0.0 {
+                return Err(DesignError::Setting {
+                    key: "weights.q".into(),
+                    rule: format!(
+                        "state {j} (`{}`) is a free integrator in a conserved quantity (uncontrollable): the robot must not regulate it (a transparent robot follows the human), so its weight must be 0",
+                        model::STATE_NAMES[j]
+                    ),
+                });
+            }
+        }
+    }
+    let qr = q.select(&split.kept, &split.kept);
+    if Cholesky::new(&qr).is_none() {
+        return Err(DesignError::Setting {
+            key: "weights.q".into(),
+            rule: "must be positive definite on the synthesised states (Algorithm 3 holds Q⁻¹); give every non-free state a positive weight".into(),
+        });
+    }
+    Ok(qr)
+}
+
+/// Everything needed to run the recursion at any μ.
+pub struct Synthesis<'a> {
+    pub subject: &'a Subject,
+    pub analysis: &'a Analysis,
+    pub systems: Vec<ModeSystem>,
+    pub chain: Mat,
+    pub q: Mat,
+    pub r: Mat,
+}
+
+impl<'a> Synthesis<'a> {
+    pub fn new(subject: &'a Subject, analysis: &'a Analysis) -> Result<Self, DesignError> {
+        let q = reduced_q(subject, &analysis.split)?;
+        let robust = subject.robust.method == MethodSetting::Rlqr;
+        let systems = analysis
+            .discrete
+            .iter()
+            .enumerate()
+            .map(|(a, d)| {
+                let (f, b) = analysis.split.reduce(&d.f, &d.b);
+                let uncertainty = if robust { analysis.uncertainty.get(a).cloned() } else { None };
+                ModeSystem { f, b, uncertainty }
+            })
+            .collect();
+        Ok(Self { subject, analysis, systems, chain: mat_of(&subject.chain_matrix()), q, r: Mat::diag(&[subject.weights.r]) })
+    }
+
+    pub fn mode_names(&self) -> Vec<String> {
+        self.subject.human.modes.clone()
+    }
+
+    /// The recursion at one μ.
+    pub fn regulate(&self, mu: Mu) -> Result<rlqr::Solution, DesignError> {
+        let rec = &self.subject.recursion;
+        let problem = rlqr::Problem {
+            modes: &self.systems,
+            chain: &self.chain,
+            q: &self.q,
+            r: &self.r,
+            mu,
+            alpha: self.subject.robust.alpha,
+            tolerance: rec.tolerance,
+            max_iterations: rec.max_iterations,
+        };
+        rlqr::solve(&problem).map_err(|error| DesignError::Recursion { mu, error, mode_names: self.mode_names() })
+    }
+
+    /// Closed loops `F_a + B_a K_a` of the reduced system.
+    pub fn closed_loops(&self, k: &[Mat]) -> Vec<Mat> {
+        self.systems.iter().zip(k).map(|(s, k)| &s.f + &s.b.matmul(k)).collect()
+    }
+
+    /// The closed-loop uncertainty `(H_a, E_F + E_B K_a)` scaled by γ.
+    pub fn closed_uncertainty(&self, k: &[Mat], gamma: f64) -> Option<Vec<ClosedLoopUncertainty>> {
+        if self.analysis.uncertainty.is_empty() {
+            return None;
+        }
+        Some(
+            self.analysis
+                .uncertainty
+                .iter()
+                .zip(k)
+                .map(|(u, k)| ClosedLoopUncertainty { h: u.h.scale(gamma), e: &u.e_f + &u.e_b.matmul(k) })
+                .collect(),
+        )
+    }
+
+    /// Diagonal balancing for the SDPs: unit diagonal of the mean cost matrix.
+    pub fn balancing(&self, sol: &rlqr::Solution) -> Vec<f64> {
+        let n = self.q.rows();
+        let modes = sol.p.len() as f64;
+        (0..n).map(|i| 1.0 / (sol.p.iter().map(|p| p[(i, i)]).sum::<f64>() / modes).sqrt()).collect()
+    }
+
+    /// Robust certificate for gains `k` (nominal if there is no uncertainty).
+    pub fn robust_certificate(&self, k: &[Mat], gamma: f64, scale: &[f64]) -> Result<lmi::Certificate, lmi::Error> {
+        let closed = self.closed_loops(k);
+        let unc = self.closed_uncertainty(k, gamma);
+        lmi::certify(&closed, &self.chain, unc.as_deref(), scale)
+    }
+
+    /// One row of the μ table.
+    pub fn evaluate(&self, mu: Mu) -> MuCandidate {
+        let outcome = self.regulate(mu).map_err(|e| e.to_string()).map(|sol| {
+            let closed = self.closed_loops(&sol.k);
+            let mss_radius = spectral::mss_radius(&closed, &self.chain);
+            let scale = self.balancing(&sol);
+            let robust_margin = if mss_radius < 1.0 { self.robust_certificate(&sol.k, 1.0, &scale).ok().map(|c| c.margin) } else { None };
+            MuOutcome { mss_radius, robust_margin, iterations: sol.iterations }
+        });
+        MuCandidate { mu, outcome }
+    }
+}
+
+/// Evaluate the candidates in increasing μ; once some μ was certified, stop
+/// after two further candidates that are not (the margin has peaked).
+pub fn search_mu(syn: &Synthesis) -> Vec<MuCandidate> {
+    let mut table = Vec::new();
+    let mut seen_certified = false;
+    let mut misses_after = 0;
+    for mu in mu_candidates() {
+        let c = syn.evaluate(mu);
+        let certified = c.outcome.as_ref().is_ok_and(|o| o.robust_margin.is_some());
+        table.push(c);
+        if certified {
+            seen_certified = true;
+            misses_after = 0;
+        } else if seen_certified {
+            misses_after += 1;
+            if misses_after == 2 {
+                break;
+            }
+        }
+    }
+    table
+}
+
+/// Choose μ: the largest verified robust margin; among margins within 10 %
+/// of the best, the smallest MSS radius (the better-damped loop).
+pub fn choose_mu(table: &[MuCandidate]) -> Option<Mu> {
+    let certified: Vec<(&MuCandidate, f64, f64)> = table
+        .iter()
+        .filter_map(|c| c.outcome.as_ref().ok().and_then(|o| o.robust_margin.map(|m| (c, m, o.mss_radius))))
+        .collect();
+    let best = certified.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
+    certified.iter().filter(|x| x.1 >= 0.9 * best).min_by(|a, b| a.2.total_cmp(&b.2)).map(|x| x.0.mu)
+}
+
+fn round_f32(k: &Mat) -> [f32; N] {
+    let mut out = [0f32; N];
+    for (j, o) in out.iter_mut().enumerate() {
+        *o = k[(0, j)] as f32;
+    }
+    out
+}
+
+fn proof_error(proof: &'static str, names: &[String], e: lmi::Error) -> DesignError {
+    let mode = match &e {
+        lmi::Error::Infeasible { mode, .. } => names.get(*mode).cloned(),
+        lmi::Error::Solver(_) => None,
+    };
+    DesignError::Proof { proof, mode, detail: e.to_string() }
+}
+
+/// The vertex models' closed loops with the shipped gains, checked against the robust certificate.
+fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &[f64]) -> Result<Option<VertexCheck>, DesignError> {
+    let an = syn.analysis;
+    if an.ranges.is_empty() {
+        return Ok(None);
+    }
+    let s = syn.subject;
+    let vertices = uncertainty::vertices(&an.ranges);
+    let mut worst = VertexCheck { count: vertices.len(), worst_decrease: f64::INFINITY };
+    for vertex in &vertices {
+        let closed: Vec<Mat> = an
+            .phys
+            .iter()
+            .zip(k)
+            .map(|(p, k)| {
+                let d = model::discrete(&uncertainty::perturbed(p, vertex), s.model.variant, s.model.ts_s);
+                let (f, b) = an.split.reduce(&d.f, &d.b);
+                &f + &b.matmul(k)
+            })
+            .collect();
+        // A positive decrease of the certificate's P_a proves the vertex system
+        // mean-square stable (coupled Lyapunov), so no separate radius is needed.
+        let (decrease, mode) = lmi::verify(cert, &closed, &syn.chain, None, scale);
+        worst.worst_decrease = worst.worst_decrease.min(decrease);
+        let describe = || vertex.iter().map(|(p, r)| format!("{}{:+.0}%", p.name(), r * 100.0)).collect::<Vec<_>>().join(" ");
+        if !(decrease > 0.0) {
+            return Err(DesignError::Proof {
+                proof: "vertex covered by the robust certificate",
+                mode: s.human.modes.get(mode).cloned(),
+                detail: format!(
+                    "at vertex [{}] the certificate's Lyapunov decrease is {decrease:.3e} ≤ 0: the norm-bounded uncertainty model does not cover the true perturbed model",
+                    describe()
+                ),
+            });
+        }
+    }
+    Ok(Some(worst))
+}
+
+/// Compile and prove a subject. Returns a design only if every proof passed.
+pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
+    let t0 = Instant::now();
+    let analysis = analyse(subject)?;
+    let syn = Synthesis::new(subject, &analysis)?;
+    let names = syn.mode_names();
+    let t_model = t0.elapsed();
+
+    let t1 = Instant::now();
+    let (mu, mu_table) = match subject.robust.mu {
+        MuSetting::Value(m) => (Mu::Finite(m), Vec::new()),
+        MuSetting::Word(MuWord::Inf) => (Mu::Infinite, Vec::new()),
+        MuSetting::Word(MuWord::Auto) => {
+            let table = search_mu(&syn);
+            match choose_mu(&table) {
+                Some(m) => (m, table),
+                None => {
+                    return Err(DesignError::Proof {
+                        proof: "robust certificate (μ search)",
+                        mode: None,
+                        detail: format!(
+                            "no μ in {} … {} and ∞ gives a certified robust regulator; see `exo-synth check` for the trade-off table, or set robust.method = \"lqr\" (the nominal MJLS LQR, certified against the same uncertainty)",
+                            mu_candidates()[0],
+                            mu_candidates()[mu_candidates().len() - 2]
+                        ),
+                    })
+                }
+            }
+        }
+    };
+    let t_mu = t1.elapsed();
+
+    let t2 = Instant::now();
+    let solution = syn.regulate(mu)?;
+    let t_rec = t2.elapsed();
+
+    let t3 = Instant::now();
+    let k64: Vec<Mat> = solution.k.iter().map(|k| analysis.split.embed_gain(k, N)).collect();
+    let k_f32: Vec<[f32; N]> = k64.iter().map(round_f32).collect();
+    let k_red_f32: Vec<Mat> = k_f32
+        .iter()
+        .map(|k| Mat::from_fn(1, analysis.split.kept.len(), |_, c| k[analysis.split.kept[c]] as f64))
+        .collect();
+    let scale = syn.balancing(&solution);
+
+    let closed = syn.closed_loops(&solution.k);
+    let closed_f32 = syn.closed_loops(&k_red_f32);
+    let mss_radius = spectral::mss_radius(&closed, &syn.chain);
+    let mss_radius_f32 = spectral::mss_radius(&closed_f32, &syn.chain);
+    if !(mss_radius < 1.0) {
+        return Err(DesignError::Proof { proof: "mean-square stability", mode: None, detail: format!("second-moment spectral radius {mss_radius:.6} ≥ 1") });
+    }
+    if !(mss_radius_f32 < 1.0) {
+        return Err(DesignError::Proof {
+            proof: "mean-square stability (f32 gains)",
+            mode: None,
+            detail: format!("second-moment spectral radius {mss_radius_f32:.6} ≥ 1 with the gains rounded to f32"),
+        });
+    }
+    let nominal = lmi::certify(&closed, &syn.chain, None, &scale).map_err(|e| proof_error("coupled Lyapunov LMI", &names, e))?;
+    let robust = syn.robust_certificate(&solution.k, 1.0, &scale).map_err(|e| proof_error("robust S-procedure LMI", &names, e))?;
+    // The shipped f32 gains: the f64 certificates are checked against them
+    // directly; only if one no longer holds is a new certificate solved for.
+    let unc_f32 = syn.closed_uncertainty(&k_red_f32, 1.0);
+    let recheck = |cert: &lmi::Certificate, unc: Option<&[ClosedLoopUncertainty]>| {
+        let (m, _) = lmi::verify(cert, &closed_f32, &syn.chain, unc, &scale);
+        (m > 0.0).then(|| lmi::Certificate { margin: m, ..cert.clone() })
+    };
+    let nominal_f32 = match recheck(&nominal, None) {
+        Some(c) => c,
+        None => lmi::certify(&closed_f32, &syn.chain, None, &scale).map_err(|e| proof_error("coupled Lyapunov LMI (f32 gains)", &names, e))?,
+    };
+    let robust_f32 = match recheck(&robust, unc_f32.as_deref()) {
+        Some(c) => c,
+        None => syn.robust_certificate(&k_red_f32, 1.0, &scale).map_err(|e| proof_error("robust S-procedure LMI (f32 gains)", &names, e))?,
+    };
+    let vertices = check_vertices(&syn, &k_red_f32, &robust_f32, &scale)?;
+    let gamma = match &unc_f32 {
+        Some(u) => lmi::certified_scale(&robust_f32, &closed_f32, &syn.chain, u, &scale),
+        None => f64::INFINITY,
+    };
+    let t_proofs = t3.elapsed();
+
+    let proofs = Proofs { mss_radius, mss_radius_f32, nominal, nominal_f32, robust, robust_f32, uncertainty_scale: gamma, vertices };
+    let k: Vec<[f64; N]> = k64.iter().map(|k| std::array::from_fn(|j| k[(0, j)])).collect();
+    let timings = Timings { model: t_model, mu_search: t_mu, recursion: t_rec, proofs: t_proofs, total: t0.elapsed() };
+    Ok(Design { subject: subject.clone(), method: subject.robust.method, mu, mu_table, solution, k, k_f32, proofs, timings, analysis })
+}

@@ -1,0 +1,170 @@
+//! Human-readable reports: the proof report of `build`/`check`, the μ
+//! trade-off table, and the artifact table of `inspect`.
+
+use crate::design::{Design, MuCandidate};
+use crate::model::STATE_NAMES;
+use exo_runtime::artifact::Gains;
+use std::fmt::Write as _;
+
+fn ms(d: std::time::Duration) -> String {
+    format!("{:.1} ms", d.as_secs_f64() * 1e3)
+}
+
+fn state_list(idx: &[usize]) -> String {
+    idx.iter().map(|&i| STATE_NAMES[i]).collect::<Vec<_>>().join(", ")
+}
+
+/// The μ trade-off table.
+pub fn mu_table(table: &[MuCandidate], chosen: Option<crate::rlqr::Mu>) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "  {:>10}  {:>12}  {:>14}  {:>6}", "μ", "MSS radius", "robust margin", "iters");
+    for c in table {
+        let mark = if Some(c.mu) == chosen { "  ← chosen" } else { "" };
+        match &c.outcome {
+            Ok(o) => {
+                let margin = o.robust_margin.map_or("not certified".to_string(), |m| format!("{m:.3e}"));
+                let _ = writeln!(s, "  {:>10}  {:>12.6}  {:>14}  {:>6}{mark}", c.mu.to_string(), o.mss_radius, margin, o.iterations);
+            }
+            Err(e) => {
+                let short = e.split(": ").nth(1).unwrap_or(e);
+                let _ = writeln!(s, "  {:>10}  failed: {short}", c.mu.to_string());
+            }
+        }
+    }
+    s
+}
+
+/// The proof report of a design.
+pub fn proof_report(d: &Design, verbose: bool) -> String {
+    let s = &d.subject;
+    let a = &d.analysis;
+    let mut out = String::new();
+    let w = &mut out;
+    let _ = writeln!(
+        w,
+        "subject `{}`: {:?} model, {} modes ({}), T_s = {} ms",
+        s.subject,
+        s.model.variant,
+        s.n_modes(),
+        s.human.modes.join(", "),
+        s.model.ts_s * 1e3
+    );
+    let _ = writeln!(w, "structure:");
+    let _ = writeln!(w, "  free integrators: {}", state_list(&a.split.integrators));
+    let _ = writeln!(w, "  excluded from synthesis (gain 0): {}", state_list(&a.split.free));
+    let _ = writeln!(w, "  synthesised on: [{}]", state_list(&a.split.kept));
+    for (name, m) in s.human.modes.iter().zip(&a.modes) {
+        let unc: Vec<String> = m.uncontrollable_full.iter().map(|((re, im), k)| format!("{k}× at {re:.6}{im:+.1e}i")).collect();
+        let _ = writeln!(
+            w,
+            "  {name:>4}: full model uncontrollable: {}; synthesised subsystem controllable (PBH σ_min/‖[F B]‖ ≥ {:.1e})",
+            if unc.is_empty() { "none".into() } else { unc.join(", ") },
+            m.reduced_pbh_margin
+        );
+        if verbose {
+            for c in &m.conserved {
+                let terms: Vec<String> = c.iter().enumerate().filter(|(_, v)| v.abs() > 1e-6).map(|(j, v)| format!("{v:+.4}·{}", STATE_NAMES[j])).collect();
+                let _ = writeln!(w, "        conserved: {}", terms.join(" "));
+            }
+            let ol: Vec<String> = m.open_loop.iter().map(|(re, im)| format!("{re:.4}{im:+.4}i")).collect();
+            let _ = writeln!(w, "        open-loop eigenvalues (reduced): {}", ol.join(" "));
+        }
+    }
+    if a.ranges.is_empty() {
+        let _ = writeln!(w, "uncertainty: {}", if a.uncertainty.is_empty() { "none" } else { "raw H, E_F, E_B" });
+    } else {
+        let r: Vec<String> = a.ranges.iter().map(|(p, x)| format!("{} ±{:.0} %", p.name(), x * 100.0)).collect();
+        let l: Vec<String> = a.uncertainty.iter().map(|u| u.rows().to_string()).collect();
+        let _ = writeln!(w, "uncertainty: {} → rows of E per mode: {}", r.join(", "), l.join(", "));
+    }
+    if !d.mu_table.is_empty() {
+        let _ = writeln!(w, "μ search (largest verified robust margin, then smallest MSS radius):");
+        w.push_str(&mu_table(&d.mu_table, Some(d.mu)));
+    }
+    let _ = writeln!(
+        w,
+        "regulator: {:?}, μ = {}, α = {}, {} iterations, block-system condition ≤ {:.1e}",
+        d.method, d.mu, s.robust.alpha, d.solution.iterations, d.solution.condition_estimate
+    );
+    let _ = writeln!(w, "gains u = K x [motor rad/s per state unit]:");
+    let _ = write!(w, "  {:>4}", "mode");
+    for n in STATE_NAMES {
+        let _ = write!(w, " {n:>11}");
+    }
+    let _ = writeln!(w);
+    for (name, k) in s.human.modes.iter().zip(&d.k_f32) {
+        let _ = write!(w, "  {name:>4}");
+        for v in k {
+            let _ = write!(w, " {v:>11.4e}");
+        }
+        let _ = writeln!(w);
+    }
+    let p = &d.proofs;
+    let _ = writeln!(w, "proofs (all passed):");
+    let _ = writeln!(w, "  mean-square stability     spectral radius {:.6} (f32 gains {:.6}) < 1", p.mss_radius, p.mss_radius_f32);
+    let _ = writeln!(
+        w,
+        "  coupled Lyapunov LMI      margin {:.3e} (f32 gains {:.3e}), tightest mode {}",
+        p.nominal.margin, p.nominal_f32.margin, s.human.modes[p.nominal.tightest_mode]
+    );
+    let _ = writeln!(
+        w,
+        "  robust S-procedure LMI    margin {:.3e} (f32 gains {:.3e}), tightest mode {}",
+        p.robust.margin, p.robust_f32.margin, s.human.modes[p.robust.tightest_mode]
+    );
+    if let Some(v) = p.vertices {
+        let _ = writeln!(w, "  range vertices            {} true perturbed models covered by the certificate, worst decrease {:.3e}", v.count, v.worst_decrease);
+    }
+    if p.uncertainty_scale.is_finite() {
+        let _ = writeln!(w, "  uncertainty scale         the certificate holds up to {:.2}× the stated uncertainty", p.uncertainty_scale);
+    }
+    let t = &d.timings;
+    let _ = writeln!(
+        w,
+        "time: model {}, μ search {}, recursion {}, proofs {}, total {}",
+        ms(t.model),
+        ms(t.mu_search),
+        ms(t.recursion),
+        ms(t.proofs),
+        ms(t.total)
+    );
+    out
+}
+
+/// The table `inspect` prints.
+pub fn inspect(g: &Gains, digest: &[u8; 32]) -> String {
+    let mut out = String::new();
+    let w = &mut out;
+    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+    let _ = writeln!(w, "subject `{}`, synth {}, {:?} model, {:?}, T_s = {} ms", g.subject, g.synth_version, g.model_variant, g.method, g.ts_s * 1e3);
+    let _ = writeln!(w, "parameter digest {hex}");
+    let _ = write!(w, "  {:>4}", "mode");
+    for n in STATE_NAMES {
+        let _ = write!(w, " {n:>11}");
+    }
+    let _ = writeln!(w, " {:>8} {:>6} {:>8}", "K_h", "B_h", "K_d");
+    for m in &g.modes {
+        let _ = write!(w, "  {:>4}", m.name);
+        for v in &m.k {
+            let _ = write!(w, " {v:>11.4e}");
+        }
+        let _ = writeln!(w, " {:>8.1} {:>6.2} {:>8.4}", m.kh, m.bh, m.outer_kd);
+    }
+    let _ = writeln!(w, "chain:");
+    for (m, row) in g.modes.iter().zip(&g.chain) {
+        let cells: Vec<String> = row[..g.modes.len()].iter().map(|p| format!("{p:.3}")).collect();
+        let _ = writeln!(w, "  {:>4} → {}", m.name, cells.join("  "));
+    }
+    let c = &g.certificate;
+    let _ = writeln!(
+        w,
+        "certificate: μ = {}, MSS radius {} (f32 {}), Lyapunov margin {:e}, robust margin {:e}, uncertainty scale {}×, {} iterations",
+        c.mu, c.mss_spectral_radius, c.mss_spectral_radius_f32, c.lyapunov_margin, c.robust_margin, c.uncertainty_scale, c.iterations
+    );
+    let _ = writeln!(w, "limits: {:?}", g.limits);
+    let _ = writeln!(w, "estimator: {:?}", g.estimator);
+    let _ = writeln!(w, "gait: {:?}", g.gait);
+    let _ = writeln!(w, "can: {:?}", g.can);
+    let _ = writeln!(w, "pid: {:?}, outer: {:?}, robot: {:?}", g.pid, g.outer, g.robot);
+    out
+}
