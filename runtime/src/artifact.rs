@@ -291,18 +291,15 @@ impl fmt::Display for ArtifactError {
                 write!(f, "artifact too long: {len} bytes (max {MAX_ARTIFACT_LEN})")
             }
             Self::BadMagic => write!(f, "not a gain artifact (bad magic)"),
-            Self::UnsupportedVersion { major, minor } => write!(
-                f,
-                "artifact format {major}.{minor} is not supported (this runtime reads {FORMAT_MAJOR}.x)"
-            ),
-            Self::LengthMismatch { declared, actual } => write!(
-                f,
-                "artifact body length mismatch: header says {declared} bytes, {actual} present"
-            ),
-            Self::BadChecksum { stored, computed } => write!(
-                f,
-                "artifact checksum mismatch: stored {stored:#010x}, computed {computed:#010x}"
-            ),
+            Self::UnsupportedVersion { major, minor } => {
+                write!(f, "artifact format {major}.{minor} is not supported (this runtime reads {FORMAT_MAJOR}.x)")
+            }
+            Self::LengthMismatch { declared, actual } => {
+                write!(f, "artifact body length mismatch: header says {declared} bytes, {actual} present")
+            }
+            Self::BadChecksum { stored, computed } => {
+                write!(f, "artifact checksum mismatch: stored {stored:#010x}, computed {computed:#010x}")
+            }
             Self::Malformed => write!(f, "artifact body is malformed"),
             Self::TrailingBytes => write!(f, "artifact body has trailing bytes"),
             Self::NonFinite { field } => write!(f, "artifact field `{field}` is not finite"),
@@ -371,9 +368,7 @@ pub fn encode(gains: &Gains, digest: &[u8; 32], out: &mut [u8]) -> Result<usize,
         return Err(ArtifactError::BufferTooSmall);
     }
     let body_cap = out.len() - HEADER_LEN - TRAILER_LEN;
-    let body_len = postcard::to_slice(gains, &mut out[HEADER_LEN..HEADER_LEN + body_cap])
-        .map_err(|_| ArtifactError::BufferTooSmall)?
-        .len();
+    let body_len = postcard::to_slice(gains, &mut out[HEADER_LEN..HEADER_LEN + body_cap]).map_err(|_| ArtifactError::BufferTooSmall)?.len();
     let total = HEADER_LEN + body_len + TRAILER_LEN;
     if total > MAX_ARTIFACT_LEN {
         return Err(ArtifactError::TooLong { len: total });

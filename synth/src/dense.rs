@@ -97,13 +97,7 @@ impl Mat {
     /// Place `other` to the right of `self`.
     pub fn hstack(&self, other: &Mat) -> Self {
         assert_eq!(self.rows, other.rows, "hstack: row counts differ");
-        Self::from_fn(self.rows, self.cols + other.cols, |i, j| {
-            if j < self.cols {
-                self[(i, j)]
-            } else {
-                other[(i, j - self.cols)]
-            }
-        })
+        Self::from_fn(self.rows, self.cols + other.cols, |i, j| if j < self.cols { self[(i, j)] } else { other[(i, j - self.cols)] })
     }
 
     /// Copy `block` into `self` with its top-left corner at `(r, c)`.
@@ -168,9 +162,7 @@ impl Mat {
     pub fn expm(&self) -> Self {
         assert_eq!(self.rows, self.cols, "expm: square matrix required");
         let n = self.rows;
-        let norm = (0..n)
-            .map(|i| (0..n).map(|j| self[(i, j)].abs()).sum::<f64>())
-            .fold(0.0, f64::max);
+        let norm = (0..n).map(|i| (0..n).map(|j| self[(i, j)].abs()).sum::<f64>()).fold(0.0, f64::max);
         let mut squarings = 0u32;
         let mut s = 1.0;
         while norm * s > 0.5 {

@@ -100,12 +100,26 @@ pub struct Design {
 pub enum DesignError {
     Params(ParamError),
     /// A setting is inconsistent with the model's structure.
-    Setting { key: String, rule: String },
+    Setting {
+        key: String,
+        rule: String,
+    },
     /// A mode's synthesised subsystem is not controllable.
-    Uncontrollable { mode: String, eigenvalue: (f64, f64) },
-    Recursion { mu: Mu, error: rlqr::Error, mode_names: Vec<String> },
+    Uncontrollable {
+        mode: String,
+        eigenvalue: (f64, f64),
+    },
+    Recursion {
+        mu: Mu,
+        error: rlqr::Error,
+        mode_names: Vec<String>,
+    },
     /// A proof failed (named), in a named mode if it is mode-specific.
-    Proof { proof: &'static str, mode: Option<String>, detail: String },
+    Proof {
+        proof: &'static str,
+        mode: Option<String>,
+        detail: String,
+    },
 }
 
 impl fmt::Display for DesignError {
@@ -120,7 +134,8 @@ impl fmt::Display for DesignError {
             ),
             DesignError::Recursion { mu, error, mode_names } => {
                 let text = error.to_string();
-                let named = mode_names.iter().enumerate().fold(text, |t, (i, name)| t.replace(&format!("mode {i}"), &format!("mode {name}")));
+                let named =
+                    mode_names.iter().enumerate().fold(text, |t, (i, name)| t.replace(&format!("mode {i}"), &format!("mode {name}")));
                 write!(f, "R-LQR recursion at μ = {mu}: {named}")
             }
             DesignError::Proof { proof, mode, detail } => match mode {
@@ -208,7 +223,9 @@ fn reduced_q(s: &Subject, split: &Split) -> Result<Mat, DesignError> {
     if Cholesky::new(&qr).is_none() {
         return Err(DesignError::Setting {
             key: "weights.q".into(),
-            rule: "must be positive definite on the synthesised states (Algorithm 3 holds Q⁻¹); give every non-free state a positive weight".into(),
+            rule:
+                "must be positive definite on the synthesised states (Algorithm 3 holds Q⁻¹); give every non-free state a positive weight"
+                    .into(),
         });
     }
     Ok(qr)
@@ -334,10 +351,8 @@ pub fn search_mu(syn: &Synthesis) -> Vec<MuCandidate> {
 /// Choose μ: the largest verified robust margin; among margins within 10 %
 /// of the best, the smallest MSS radius (the better-damped loop).
 pub fn choose_mu(table: &[MuCandidate]) -> Option<Mu> {
-    let certified: Vec<(&MuCandidate, f64, f64)> = table
-        .iter()
-        .filter_map(|c| c.outcome.as_ref().ok().and_then(|o| o.robust_margin.map(|m| (c, m, o.mss_radius))))
-        .collect();
+    let certified: Vec<(&MuCandidate, f64, f64)> =
+        table.iter().filter_map(|c| c.outcome.as_ref().ok().and_then(|o| o.robust_margin.map(|m| (c, m, o.mss_radius)))).collect();
     let best = certified.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
     certified.iter().filter(|x| x.1 >= 0.9 * best).min_by(|a, b| a.2.total_cmp(&b.2)).map(|x| x.0.mu)
 }
@@ -436,10 +451,8 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
     let t3 = Instant::now();
     let k64: Vec<Mat> = solution.k.iter().map(|k| analysis.split.embed_gain(k, N)).collect();
     let k_f32: Vec<[f32; N]> = k64.iter().map(round_f32).collect();
-    let k_red_f32: Vec<Mat> = k_f32
-        .iter()
-        .map(|k| Mat::from_fn(1, analysis.split.kept.len(), |_, c| k[analysis.split.kept[c]] as f64))
-        .collect();
+    let k_red_f32: Vec<Mat> =
+        k_f32.iter().map(|k| Mat::from_fn(1, analysis.split.kept.len(), |_, c| k[analysis.split.kept[c]] as f64)).collect();
     let scale = syn.balancing(&solution);
 
     let closed = syn.closed_loops(&solution.k);
@@ -447,7 +460,11 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
     let mss_radius = spectral::mss_radius(&closed, &syn.chain);
     let mss_radius_f32 = spectral::mss_radius(&closed_f32, &syn.chain);
     if !(mss_radius < 1.0) {
-        return Err(DesignError::Proof { proof: "mean-square stability", mode: None, detail: format!("second-moment spectral radius {mss_radius:.6} ≥ 1") });
+        return Err(DesignError::Proof {
+            proof: "mean-square stability",
+            mode: None,
+            detail: format!("second-moment spectral radius {mss_radius:.6} ≥ 1"),
+        });
     }
     if !(mss_radius_f32 < 1.0) {
         return Err(DesignError::Proof {
@@ -467,11 +484,15 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
     };
     let nominal_f32 = match recheck(&nominal, None) {
         Some(c) => c,
-        None => lmi::certify(&closed_f32, &syn.chain, None, &scale).map_err(|e| proof_error("coupled Lyapunov LMI (f32 gains)", &names, e))?,
+        None => {
+            lmi::certify(&closed_f32, &syn.chain, None, &scale).map_err(|e| proof_error("coupled Lyapunov LMI (f32 gains)", &names, e))?
+        }
     };
     let robust_f32 = match recheck(&robust, unc_f32.as_deref()) {
         Some(c) => c,
-        None => syn.robust_certificate(&k_red_f32, 1.0, &scale).map_err(|e| proof_error("robust S-procedure LMI (f32 gains)", &names, e))?,
+        None => {
+            syn.robust_certificate(&k_red_f32, 1.0, &scale).map_err(|e| proof_error("robust S-procedure LMI (f32 gains)", &names, e))?
+        }
     };
     let vertices = check_vertices(&syn, &k_red_f32, &robust_f32, &scale)?;
     let gamma = match &unc_f32 {

@@ -5,6 +5,12 @@
 //! regulator ([`rlqr`], Algorithm 3) → proofs ([`spectral`], [`lmi`]) →
 //! artifact ([`artifact`]). [`design`] runs the whole pipeline.
 
+// `!(x > 0.0)` is deliberate throughout: it is true for NaN, so a NaN fails
+// every check instead of passing it.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Matrix code indexes several arrays with the same loop variables.
+#![allow(clippy::needless_range_loop)]
+
 pub mod artifact;
 pub mod dense;
 pub mod design;

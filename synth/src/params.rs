@@ -349,12 +349,7 @@ impl Subject {
     /// Parse and validate `text`; `path` names it in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ParamError> {
         let subject: Subject = toml::from_str(text).map_err(|e| parse_error(&e, text, path))?;
-        subject.validate().map_err(|(key, rule)| ParamError {
-            file: path.to_path_buf(),
-            line: locate_key(text, &key),
-            key,
-            rule,
-        })?;
+        subject.validate().map_err(|(key, rule)| ParamError { file: path.to_path_buf(), line: locate_key(text, &key), key, rule })?;
         Ok(subject)
     }
 
@@ -382,9 +377,7 @@ impl Subject {
     /// The 8×8 state weight.
     pub fn q_matrix(&self) -> Vec<Vec<f64>> {
         match &self.weights.q {
-            QWeight::Diagonal(d) => (0..d.len())
-                .map(|i| (0..d.len()).map(|j| if i == j { d[i] } else { 0.0 }).collect())
-                .collect(),
+            QWeight::Diagonal(d) => (0..d.len()).map(|i| (0..d.len()).map(|j| if i == j { d[i] } else { 0.0 }).collect()).collect(),
             QWeight::Full(q) => q.clone(),
         }
     }
@@ -404,7 +397,14 @@ impl Subject {
         v.positive("model.ts_s", m.ts_s);
         v.rule("model.ts_s", m.ts_s <= 0.1, "must be at most 0.1 s (a sampled-data design)");
         let r = &self.robot;
-        for (k, x) in [("robot.j_r", r.j_r), ("robot.b_r", r.b_r), ("robot.k_s", r.k_s), ("robot.j_w", r.j_w), ("robot.b_w", r.b_w), ("robot.n_r", r.n_r)] {
+        for (k, x) in [
+            ("robot.j_r", r.j_r),
+            ("robot.b_r", r.b_r),
+            ("robot.k_s", r.k_s),
+            ("robot.j_w", r.j_w),
+            ("robot.b_w", r.b_w),
+            ("robot.n_r", r.n_r),
+        ] {
             v.positive(k, x);
         }
         v.positive("attachment.k_a", self.attachment.k_a);
@@ -413,7 +413,11 @@ impl Subject {
         let n = h.modes.len();
         v.rule("human.modes", (1..=exo_runtime::artifact::MAX_MODES).contains(&n), "must name 1 to 8 modes");
         for (i, name) in h.modes.iter().enumerate() {
-            v.rule(&format!("human.modes[{i}]"), !name.is_empty() && name.len() <= exo_runtime::artifact::NAME_LEN, "must be 1 to 16 bytes");
+            v.rule(
+                &format!("human.modes[{i}]"),
+                !name.is_empty() && name.len() <= exo_runtime::artifact::NAME_LEN,
+                "must be 1 to 16 bytes",
+            );
             v.rule(&format!("human.modes[{i}]"), !h.modes[..i].contains(name), "duplicate mode name");
         }
         for (key, values) in [("human.k_h", &h.k_h), ("human.b_h", &h.b_h)] {
@@ -489,7 +493,17 @@ impl Subject {
         match &rb.uncertainty {
             Uncertainty::None => {}
             Uncertainty::Ranges(r) => {
-                let all = [("k_h", r.k_h), ("b_h", r.b_h), ("k_a", r.k_a), ("b_a", r.b_a), ("k_s", r.k_s), ("j_r", r.j_r), ("b_r", r.b_r), ("j_w", r.j_w), ("b_w", r.b_w)];
+                let all = [
+                    ("k_h", r.k_h),
+                    ("b_h", r.b_h),
+                    ("k_a", r.k_a),
+                    ("b_a", r.b_a),
+                    ("k_s", r.k_s),
+                    ("j_r", r.j_r),
+                    ("b_r", r.b_r),
+                    ("j_w", r.j_w),
+                    ("b_w", r.b_w),
+                ];
                 for (name, x) in all {
                     if let Some(x) = x {
                         let key = format!("robust.uncertainty.{name}");
@@ -497,11 +511,19 @@ impl Subject {
                         v.rule(&key, x > 0.0 && x < 1.0, "relative range must be in (0, 1), e.g. 0.2 for ±20 %");
                     }
                 }
-                v.rule("robust.uncertainty", all.iter().any(|(_, x)| x.is_some()), "`kind = \"ranges\"` needs at least one parameter range (or use `kind = \"none\"`)");
+                v.rule(
+                    "robust.uncertainty",
+                    all.iter().any(|(_, x)| x.is_some()),
+                    "`kind = \"ranges\"` needs at least one parameter range (or use `kind = \"none\"`)",
+                );
             }
             Uncertainty::Raw { h, e_f, e_b } => {
                 let l = e_f.len();
-                v.rule("robust.uncertainty.h", h.len() == 8 && h.iter().all(|r| r.len() == l), &format!("must be 8×l with l = rows of e_f ({l})"));
+                v.rule(
+                    "robust.uncertainty.h",
+                    h.len() == 8 && h.iter().all(|r| r.len() == l),
+                    &format!("must be 8×l with l = rows of e_f ({l})"),
+                );
                 v.rule("robust.uncertainty.e_f", l >= 1 && e_f.iter().all(|r| r.len() == 8), "must be l×8 with l ≥ 1");
                 v.rule("robust.uncertainty.e_b", e_b.len() == l && e_b.iter().all(|r| r.len() == 1), "must be l×1");
                 for (key, m) in [("robust.uncertainty.h", h), ("robust.uncertainty.e_f", e_f), ("robust.uncertainty.e_b", e_b)] {
@@ -524,7 +546,11 @@ impl Subject {
         v.positive("estimator.initial_covariance", e.initial_covariance);
         v.positive("estimator.imu_rate_hz", e.imu_rate_hz);
         v.non_negative("estimator.lowpass_hz", e.lowpass_hz);
-        v.rule("estimator.joint_axis", e.joint_axis.len() == 3 && e.joint_axis.iter().all(|a| a.len() == 3), "must be three 3-vectors (thigh, shank, foot)");
+        v.rule(
+            "estimator.joint_axis",
+            e.joint_axis.len() == 3 && e.joint_axis.iter().all(|a| a.len() == 3),
+            "must be three 3-vectors (thigh, shank, foot)",
+        );
         for (i, a) in e.joint_axis.iter().enumerate() {
             let norm: f64 = a.iter().map(|x| x * x).sum::<f64>().sqrt();
             v.rule(&format!("estimator.joint_axis[{i}]"), (norm - 1.0).abs() < 1e-6, "must be a unit vector");

@@ -63,7 +63,8 @@ pub fn proof_report(d: &Design, verbose: bool) -> String {
         );
         if verbose {
             for c in &m.conserved {
-                let terms: Vec<String> = c.iter().enumerate().filter(|(_, v)| v.abs() > 1e-6).map(|(j, v)| format!("{v:+.4}·{}", STATE_NAMES[j])).collect();
+                let terms: Vec<String> =
+                    c.iter().enumerate().filter(|(_, v)| v.abs() > 1e-6).map(|(j, v)| format!("{v:+.4}·{}", STATE_NAMES[j])).collect();
                 let _ = writeln!(w, "        conserved: {}", terms.join(" "));
             }
             let ol: Vec<String> = m.open_loop.iter().map(|(re, im)| format!("{re:.4}{im:+.4}i")).collect();
@@ -113,7 +114,11 @@ pub fn proof_report(d: &Design, verbose: bool) -> String {
         p.robust.margin, p.robust_f32.margin, s.human.modes[p.robust.tightest_mode]
     );
     if let Some(v) = p.vertices {
-        let _ = writeln!(w, "  range vertices            {} true perturbed models covered by the certificate, worst decrease {:.3e}", v.count, v.worst_decrease);
+        let _ = writeln!(
+            w,
+            "  range vertices            {} true perturbed models covered by the certificate, worst decrease {:.3e}",
+            v.count, v.worst_decrease
+        );
     }
     if p.uncertainty_scale.is_finite() {
         let _ = writeln!(w, "  uncertainty scale         the certificate holds up to {:.2}× the stated uncertainty", p.uncertainty_scale);
@@ -136,7 +141,15 @@ pub fn inspect(g: &Gains, digest: &[u8; 32]) -> String {
     let mut out = String::new();
     let w = &mut out;
     let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
-    let _ = writeln!(w, "subject `{}`, synth {}, {:?} model, {:?}, T_s = {} ms", g.subject, g.synth_version, g.model_variant, g.method, g.ts_s * 1e3);
+    let _ = writeln!(
+        w,
+        "subject `{}`, synth {}, {:?} model, {:?}, T_s = {} ms",
+        g.subject,
+        g.synth_version,
+        g.model_variant,
+        g.method,
+        g.ts_s * 1e3
+    );
     let _ = writeln!(w, "parameter digest {hex}");
     let _ = write!(w, "  {:>4}", "mode");
     for n in STATE_NAMES {

@@ -103,13 +103,7 @@ pub fn pbh(f: &Mat, b: &Mat) -> Option<Vec<Pbh>> {
 pub fn conserved_quantities(f: &Mat, b: &Mat) -> Option<Vec<Vec<f64>>> {
     let n = f.rows();
     let m = b.cols();
-    let test = faer::Mat::<f64>::from_fn(n, n + m, |i, j| {
-        if j < n {
-            (if i == j { 1.0 } else { 0.0 }) - f[(i, j)]
-        } else {
-            b[(i, j - n)]
-        }
-    });
+    let test = faer::Mat::<f64>::from_fn(n, n + m, |i, j| if j < n { (if i == j { 1.0 } else { 0.0 }) - f[(i, j)] } else { b[(i, j - n)] });
     let scale = singular_values(&f.hstack(b))?.first().copied().unwrap_or(1.0).max(f64::MIN_POSITIVE);
     let svd = test.svd().ok()?;
     let s = svd.S().column_vector();

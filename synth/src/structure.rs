@@ -119,7 +119,8 @@ pub fn analyse_mode(f: &Mat, b: &Mat, split: &Split) -> Option<ModeReport> {
     let full = spectral::pbh(f, b)?;
     let (fr, br) = split.reduce(f, b);
     let reduced = spectral::pbh(&fr, &br)?;
-    let failing = |tests: &[spectral::Pbh]| tests.iter().filter(|t| t.deficiency > 0).map(|t| (t.eigenvalue, t.deficiency)).collect::<Vec<_>>();
+    let failing =
+        |tests: &[spectral::Pbh]| tests.iter().filter(|t| t.deficiency > 0).map(|t| (t.eigenvalue, t.deficiency)).collect::<Vec<_>>();
     Some(ModeReport {
         uncontrollable_full: failing(&full),
         uncontrollable_reduced: failing(&reduced),
@@ -138,7 +139,7 @@ mod tests {
         // x0 feeds x1; x2 integrates x0 and feeds nothing; x3 integrates x2.
         let f = Mat::from_rows(&[&[0.9, 0.0, 0.0, 0.0], &[0.1, 0.8, 0.0, 0.0], &[0.2, 0.0, 1.0, 0.0], &[0.0, 0.0, 0.3, 1.0]]);
         // x3 is free at once; then x2 only feeds x3 and has a unit diagonal.
-        assert_eq!(free_integrators(&[f.clone()]), vec![2, 3]);
+        assert_eq!(free_integrators(std::slice::from_ref(&f)), vec![2, 3]);
         // A state free in one mode but not another is not free.
         let mut g = f.clone();
         g[(0, 3)] = 0.5;
@@ -151,7 +152,7 @@ mod tests {
         // x1 integrates x0 (like e integrates τ_r): reachable, feeds nothing.
         let f = Mat::from_rows(&[&[0.5, 0.0], &[0.1, 1.0]]);
         let b = Mat::from_rows(&[&[1.0], &[0.0]]);
-        assert_eq!(split(&[f.clone()], &[b.clone()], &[true, true]).unwrap().free, Vec::<usize>::new());
+        assert_eq!(split(std::slice::from_ref(&f), std::slice::from_ref(&b), &[true, true]).unwrap().free, Vec::<usize>::new());
         assert_eq!(split(&[f], &[b], &[true, false]).unwrap().free, vec![1]);
     }
 
@@ -160,7 +161,7 @@ mod tests {
         // x1 is a decoupled integrator that the input cannot reach.
         let f = Mat::from_rows(&[&[0.5, 0.0], &[0.0, 1.0]]);
         let b = Mat::from_rows(&[&[1.0], &[0.0]]);
-        let s = split(&[f.clone()], &[b.clone()], &[true, true]).unwrap();
+        let s = split(std::slice::from_ref(&f), std::slice::from_ref(&b), &[true, true]).unwrap();
         assert_eq!(s.free, vec![1], "in a conserved quantity, so excluded even though weighted");
         let r = analyse_mode(&f, &b, &s).unwrap();
         assert_eq!(r.uncontrollable_full.len(), 1);

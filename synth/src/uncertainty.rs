@@ -169,7 +169,10 @@ pub fn from_raw(h: &Mat, e_f: &Mat, e_b: &Mat, split: &Split, modes: usize) -> R
     for &j in &split.free {
         for r in 0..e_f.rows() {
             if e_f[(r, j)] != 0.0 {
-                return Err(format!("e_f[{r}][{j}] weighs the free integrator `{}`; uncertainty on absolute angles is not modelled (set it to 0)", model::STATE_NAMES[j]));
+                return Err(format!(
+                    "e_f[{r}][{j}] weighs the free integrator `{}`; uncertainty on absolute angles is not modelled (set it to 0)",
+                    model::STATE_NAMES[j]
+                ));
             }
         }
     }
