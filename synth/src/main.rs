@@ -125,7 +125,18 @@ fn run(cli: Cli) -> Result<u8, Failure> {
             Ok(0)
         }
         Command::Check { file, verbose, mu_table } => {
-            let d = compile(&file)?;
+            let d = match compile(&file) {
+                Ok(d) => d,
+                Err(f) => {
+                    // Show what the model analysis found before the refusal.
+                    if let Ok(subject) = Subject::load(&file) {
+                        if let Ok(analysis) = design::analyse(&subject) {
+                            print!("{}", report::structure_report(&subject, &analysis, true));
+                        }
+                    }
+                    return Err(f);
+                }
+            };
             print!("{}", report::proof_report(&d, verbose));
             if mu_table && d.mu_table.is_empty() {
                 let subject = &d.subject;

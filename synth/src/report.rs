@@ -1,7 +1,8 @@
 //! Human-readable reports: the proof report of `build`/`check`, the μ
 //! trade-off table, and the artifact table of `inspect`.
 
-use crate::design::{Design, MuCandidate};
+use crate::design::{Analysis, Design, MuCandidate};
+use crate::params::Subject;
 use crate::model::STATE_NAMES;
 use exo_runtime::artifact::Gains;
 use std::fmt::Write as _;
@@ -34,10 +35,8 @@ pub fn mu_table(table: &[MuCandidate], chosen: Option<crate::rlqr::Mu>) -> Strin
     s
 }
 
-/// The proof report of a design.
-pub fn proof_report(d: &Design, verbose: bool) -> String {
-    let s = &d.subject;
-    let a = &d.analysis;
+/// Model structure and uncertainty: what `check` shows even when a proof fails.
+pub fn structure_report(s: &Subject, a: &Analysis, verbose: bool) -> String {
     let mut out = String::new();
     let w = &mut out;
     let _ = writeln!(
@@ -78,6 +77,14 @@ pub fn proof_report(d: &Design, verbose: bool) -> String {
         let l: Vec<String> = a.uncertainty.iter().map(|u| u.rows().to_string()).collect();
         let _ = writeln!(w, "uncertainty: {} → rows of E per mode: {}", r.join(", "), l.join(", "));
     }
+    out
+}
+
+/// The proof report of a design.
+pub fn proof_report(d: &Design, verbose: bool) -> String {
+    let s = &d.subject;
+    let mut out = structure_report(s, &d.analysis, verbose);
+    let w = &mut out;
     if !d.mu_table.is_empty() {
         let _ = writeln!(w, "μ search (largest verified robust margin, then smallest MSS radius):");
         w.push_str(&mu_table(&d.mu_table, Some(d.mu)));
