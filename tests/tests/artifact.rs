@@ -1,0 +1,113 @@
+//! The artifact across crates: exo-synth writes it, exo-runtime (no_std)
+//! reads it back, and refuses every kind of damage with its own error.
+
+use exo_runtime::artifact::{self, ArtifactError, FORMAT_MAJOR, HEADER_LEN, MAX_ARTIFACT_LEN};
+use exo_synth::params::Subject;
+use std::path::Path;
+
+fn paper_bytes() -> Vec<u8> {
+    std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.gains")).unwrap()
+}
+
+const CRC32C: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
+
+/// Recompute the trailer so a deliberate change reaches the later checks.
+fn reseal(bytes: &mut [u8]) {
+    let end = bytes.len() - 4;
+    let c = CRC32C.checksum(&bytes[..end]);
+    bytes[end..].copy_from_slice(&c.to_le_bytes());
+}
+
+#[test]
+fn synthesised_gains_arrive_intact_in_the_runtime() {
+    let s = Subject::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.toml"))).unwrap();
+    let d = exo_synth::design::compile(&s).unwrap();
+    let bytes = exo_synth::artifact::encode(&d).unwrap();
+    let g = artifact::decode(&bytes).unwrap();
+    assert_eq!(g.modes.len(), 5);
+    for (a, m) in g.modes.iter().enumerate() {
+        assert_eq!(m.name.as_str(), s.human.modes[a]);
+        assert_eq!(m.k, d.k_f32[a]);
+        assert!((m.outer_kd as f64 - s.human.b_h[a] / s.attachment.b_a).abs() < 1e-7, "eq. (18): K_d = B_h/B_a");
+    }
+    assert_eq!(artifact::digest(&bytes).unwrap(), s.digest());
+    assert!((g.chain[0][0] - 0.9).abs() < 1e-7 && (g.chain[0][1] - 0.1).abs() < 1e-7);
+    assert!(g.certificate.mss_spectral_radius_f32 < 1.0);
+    assert_eq!(g.mode_index("ISW"), Some(3));
+}
+
+#[test]
+fn every_kind_of_damage_has_its_own_error() {
+    let good = paper_bytes();
+    assert!(artifact::decode(&good).is_ok());
+
+    assert!(matches!(artifact::decode(&good[..10]), Err(ArtifactError::TooShort { len: 10 })));
+    assert!(matches!(artifact::decode(&vec![0u8; MAX_ARTIFACT_LEN + 1]), Err(ArtifactError::TooLong { .. })));
+
+    let mut b = good.clone();
+    b[0] = b'X';
+    reseal(&mut b);
+    assert_eq!(artifact::decode(&b), Err(ArtifactError::BadMagic));
+
+    let mut b = good.clone();
+    b[8..10].copy_from_slice(&(FORMAT_MAJOR + 1).to_le_bytes());
+    reseal(&mut b);
+    assert!(matches!(artifact::decode(&b), Err(ArtifactError::UnsupportedVersion { major, .. }) if major == FORMAT_MAJOR + 1));
+
+    let mut b = good.clone();
+    b[10] ^= 1; // a newer minor version still decodes
+    reseal(&mut b);
+    assert!(artifact::decode(&b).is_ok());
+
+    let mut b = good.clone();
+    b[12] ^= 1;
+    reseal(&mut b);
+    assert!(matches!(artifact::decode(&b), Err(ArtifactError::LengthMismatch { .. })));
+
+    let mut b = good.clone();
+    let last = b.len() - 1;
+    b[last] ^= 0x80;
+    assert!(matches!(artifact::decode(&b), Err(ArtifactError::BadChecksum { .. })));
+
+    let mut b = good.clone();
+    b.truncate(b.len() - 5);
+    assert!(artifact::decode(&b).is_err());
+}
+
+#[test]
+fn non_finite_and_out_of_range_values_are_refused_even_with_a_valid_checksum() {
+    let good = paper_bytes();
+    let g = artifact::decode(&good).unwrap();
+    // Find the first gain of the first mode in the body and make it NaN.
+    let k0 = g.modes[0].k[0].to_le_bytes();
+    let pos = good[HEADER_LEN..].windows(4).position(|w| w == k0).unwrap() + HEADER_LEN;
+    let mut b = good.clone();
+    b[pos..pos + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(artifact::decode(&b), Err(ArtifactError::NonFinite { field: "modes.k" }));
+
+    // An out-of-range value: a chain row that no longer sums to one.
+    let mut g2 = g.clone();
+    g2.chain[1][1] = 0.5;
+    let mut buf = vec![0u8; MAX_ARTIFACT_LEN];
+    assert_eq!(artifact::encode(&g2, &[0; 32], &mut buf), Err(ArtifactError::OutOfRange { field: "chain" }));
+    // And a certificate that does not prove stability.
+    let mut g3 = g.clone();
+    g3.certificate.mss_spectral_radius_f32 = 1.01;
+    assert!(matches!(artifact::encode(&g3, &[0; 32], &mut buf), Err(ArtifactError::OutOfRange { .. })));
+    // Thresholds the gait detector relies on.
+    let mut g4 = g;
+    g4.gait.r2 = g4.gait.r1 + 1.0;
+    assert_eq!(artifact::encode(&g4, &[0; 32], &mut buf), Err(ArtifactError::OutOfRange { field: "gait.r2" }));
+}
+
+#[test]
+fn encode_decode_round_trips_and_is_deterministic() {
+    let g = artifact::decode(&paper_bytes()).unwrap();
+    let digest = artifact::digest(&paper_bytes()).unwrap();
+    let mut buf = vec![0u8; MAX_ARTIFACT_LEN];
+    let n = artifact::encode(&g, &digest, &mut buf).unwrap();
+    assert_eq!(&buf[..n], &paper_bytes()[..], "re-encoding the decoded artifact gives the same bytes");
+    let mut small = vec![0u8; 60];
+    assert_eq!(artifact::encode(&g, &digest, &mut small), Err(ArtifactError::BufferTooSmall));
+}
