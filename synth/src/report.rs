@@ -2,8 +2,8 @@
 //! trade-off table, and the artifact table of `inspect`.
 
 use crate::design::{Analysis, Design, MuCandidate};
-use crate::params::Subject;
 use crate::model::STATE_NAMES;
+use crate::params::Subject;
 use exo_runtime::artifact::Gains;
 use std::fmt::Write as _;
 

@@ -100,7 +100,11 @@ fn diff_reports_equal_different_and_errors() {
     let free = root().join("gains/paper-free.gains");
     assert_eq!(exo(&["diff", paper.to_str().unwrap(), paper.to_str().unwrap()]).status.code(), Some(0));
     let toml = root().join("gains/paper.toml");
-    assert_eq!(exo(&["diff", toml.to_str().unwrap(), paper.to_str().unwrap()]).status.code(), Some(0), "rebuild equals the committed artifact");
+    assert_eq!(
+        exo(&["diff", toml.to_str().unwrap(), paper.to_str().unwrap()]).status.code(),
+        Some(0),
+        "rebuild equals the committed artifact"
+    );
     let o = exo(&["diff", paper.to_str().unwrap(), free.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     let t = text(&o);

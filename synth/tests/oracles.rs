@@ -89,7 +89,8 @@ fn dare_gain(f: &Mat, b: &Mat, q: &Mat, r: &Mat) -> FMat {
 }
 
 fn solve(systems: &[ModeSystem], chain: &Mat, q: &Mat, r: &Mat, mu: Mu) -> rlqr::Solution {
-    rlqr::solve(&Problem { modes: systems, chain, q, r, mu, alpha: 0.5, tolerance: 1e-13, max_iterations: 200_000 }).expect("recursion converges")
+    rlqr::solve(&Problem { modes: systems, chain, q, r, mu, alpha: 0.5, tolerance: 1e-13, max_iterations: 200_000 })
+        .expect("recursion converges")
 }
 
 fn rel_err(a: &Mat, b: &FMat) -> f64 {
@@ -161,7 +162,8 @@ fn one_mode_gives_the_dare_gain() {
 
 #[test]
 fn the_paper_model_nominal_gains_match_the_coupled_riccati_oracle() {
-    let subject = exo_synth::params::Subject::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.toml"))).unwrap();
+    let subject =
+        exo_synth::params::Subject::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.toml"))).unwrap();
     let analysis = exo_synth::design::analyse(&subject).unwrap();
     let mut syn = exo_synth::design::Synthesis::new(&subject, &analysis).unwrap();
     for s in &mut syn.systems {

@@ -83,7 +83,9 @@ fn arrays_of_the_wrong_length_are_refused() {
 
 #[test]
 fn non_positive_physical_values_are_refused() {
-    for (prefix, line, key) in [("j_r = ", "j_r = 0.0", "robot.j_r"), ("b_a = ", "b_a = -10.0", "attachment.b_a"), ("ts_s = ", "ts_s = -0.005", "model.ts_s")] {
+    for (prefix, line, key) in
+        [("j_r = ", "j_r = 0.0", "robot.j_r"), ("b_a = ", "b_a = -10.0", "attachment.b_a"), ("ts_s = ", "ts_s = -0.005", "model.ts_s")]
+    {
         let e = error_of(&with_line(prefix, line));
         assert_eq!(e.key, key);
         assert!(e.rule.contains("must be positive"), "{e}");
