@@ -16,7 +16,9 @@ fn quantise(x: f64, digits: i32, up: bool) -> f32 {
     }
     let exp = x.abs().log10().floor() as i32 - (digits - 1);
     let unit = 10f64.powi(exp);
-    let q = if up { (x / unit).ceil() } else { (x / unit).floor() };
+    // The 1e-9 slack keeps values that are already on the grid (up to
+    // round-off in x / unit) where they are.
+    let q = if up { (x / unit - 1e-9).ceil() } else { (x / unit + 1e-9).floor() };
     (q * unit) as f32
 }
 
