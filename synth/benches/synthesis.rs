@@ -3,6 +3,8 @@
 //!
 //! `cargo bench -p exo-synth --bench synthesis`
 
+#![allow(clippy::needless_range_loop)]
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use exo_synth::dense::Mat;
 use exo_synth::params::Subject;

@@ -2,6 +2,8 @@
 //! of the nominal MJLS LQR (textbook form, computed with faer) and, for one
 //! mode, the DARE solved by the structured doubling algorithm.
 
+#![allow(clippy::needless_range_loop)]
+
 use exo_synth::dense::Mat;
 use exo_synth::rlqr::{self, ModeSystem, Mu, Problem};
 use exo_synth::uncertainty::ModeUncertainty;

@@ -1,6 +1,8 @@
 //! Each proof can fail, and a failure names the proof (and the mode where it
 //! is mode-specific); the compiler refuses rather than writing gains.
 
+#![allow(clippy::needless_range_loop)]
+
 use exo_synth::dense::Mat;
 use exo_synth::design::{self, DesignError};
 use exo_synth::params::Subject;
