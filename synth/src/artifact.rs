@@ -126,9 +126,11 @@ pub fn gains(d: &Design) -> Gains {
             mu: quantise(d.mu.as_f64(), 4, false),
             mss_spectral_radius: quantise(p.mss_radius, 6, true),
             mss_spectral_radius_f32: quantise(p.mss_radius_f32, 6, true),
-            lyapunov_margin: quantise(p.nominal_f32.margin, 3, false),
-            robust_margin: quantise(p.robust_f32.margin, 3, false),
-            uncertainty_scale: quantise(p.uncertainty_scale.min(1e6), 3, false),
+            // SDP-derived figures vary with the BLAS kernels in their third
+            // digit (seen with other clarabel settings): two digits, rounded down.
+            lyapunov_margin: quantise(p.nominal_f32.margin, 2, false),
+            robust_margin: quantise(p.robust_f32.margin, 2, false),
+            uncertainty_scale: quantise(p.uncertainty_scale.min(1e6), 2, false),
             iterations: d.solution.iterations,
         },
     }
