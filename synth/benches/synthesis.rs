@@ -31,7 +31,7 @@ fn paper_stages(c: &mut Criterion) {
     g.bench_function("recursion (mu=1e4)", |b| b.iter(|| syn.regulate(black_box(Mu::Finite(1e4))).unwrap()));
     g.bench_function("proof: MSS radius", |b| b.iter(|| spectral::mss_radius(black_box(&closed), &syn.chain)));
     g.bench_function("proof: coupled Lyapunov SDP", |b| b.iter(|| lmi::certify(black_box(&closed), &syn.chain, None, &scale).unwrap()));
-    g.bench_function("proof: robust S-procedure SDP", |b| b.iter(|| syn.robust_certificate(black_box(&sol.k), 1.0, &scale).unwrap()));
+    g.bench_function("proof: robust S-procedure SDP", |b| b.iter(|| syn.robust_certificate(black_box(&sol.k), &scale).unwrap()));
     g.bench_function("total build (mu fixed)", |b| b.iter(|| design::compile(black_box(&s)).unwrap()));
     let mut auto = s.clone();
     auto.robust.mu = exo_synth::params::MuSetting::Word(exo_synth::params::MuWord::Auto);
@@ -93,7 +93,7 @@ fn scaling(c: &mut Criterion) {
         let id = format!("{modes}modes_{n}states");
         g.bench_with_input(BenchmarkId::new("recursion", &id), &pb, |b, pb| b.iter(|| rlqr::solve(black_box(pb)).unwrap()));
         g.bench_with_input(BenchmarkId::new("mss_radius", &id), &closed, |b, cl| b.iter(|| spectral::mss_radius(black_box(cl), &chain)));
-        let scale = vec![1.0; n];
+        let scale = lmi::Balance::identity(n);
         g.bench_with_input(BenchmarkId::new("lyapunov_sdp", &id), &closed, |b, cl| {
             b.iter(|| lmi::certify(black_box(cl), &chain, None, &scale).ok())
         });

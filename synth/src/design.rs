@@ -283,8 +283,8 @@ impl<'a> Synthesis<'a> {
         self.systems.iter().zip(k).map(|(s, k)| &s.f + &s.b.matmul(k)).collect()
     }
 
-    /// The closed-loop uncertainty `(H_a, E_F + E_B K_a)` scaled by γ.
-    pub fn closed_uncertainty(&self, k: &[Mat], gamma: f64) -> Option<Vec<ClosedLoopUncertainty>> {
+    /// The closed-loop uncertainty `(H_a, E_F + E_B K_a)`.
+    pub fn closed_uncertainty(&self, k: &[Mat]) -> Option<Vec<ClosedLoopUncertainty>> {
         if self.analysis.uncertainty.is_empty() {
             return None;
         }
@@ -293,22 +293,26 @@ impl<'a> Synthesis<'a> {
                 .uncertainty
                 .iter()
                 .zip(k)
-                .map(|(u, k)| ClosedLoopUncertainty { h: u.h.scale(gamma), e: &u.e_f + &u.e_b.matmul(k) })
+                .map(|(u, k)| ClosedLoopUncertainty { h: u.h.clone(), e: &u.e_f + &u.e_b.matmul(k) })
                 .collect(),
         )
     }
 
-    /// Diagonal balancing for the SDPs: unit diagonal of the mean cost matrix.
-    pub fn balancing(&self, sol: &rlqr::Solution) -> Vec<f64> {
+    /// Coordinates for the SDPs: `T = P̄^{-1/2}` with `P̄` the mean cost
+    /// matrix of the recursion (identity if that is not positive definite).
+    pub fn balancing(&self, sol: &rlqr::Solution) -> lmi::Balance {
         let n = self.q.rows();
-        let modes = sol.p.len() as f64;
-        (0..n).map(|i| 1.0 / (sol.p.iter().map(|p| p[(i, i)]).sum::<f64>() / modes).sqrt()).collect()
+        let mut mean = Mat::zeros(n, n);
+        for p in &sol.p {
+            mean = &mean + &p.scale(1.0 / sol.p.len() as f64);
+        }
+        lmi::Balance::from_spd(&mean).unwrap_or_else(|| lmi::Balance::identity(n))
     }
 
     /// Robust certificate for gains `k` (nominal if there is no uncertainty).
-    pub fn robust_certificate(&self, k: &[Mat], gamma: f64, scale: &[f64]) -> Result<lmi::Certificate, lmi::Error> {
+    pub fn robust_certificate(&self, k: &[Mat], scale: &lmi::Balance) -> Result<lmi::Certificate, lmi::Error> {
         let closed = self.closed_loops(k);
-        let unc = self.closed_uncertainty(k, gamma);
+        let unc = self.closed_uncertainty(k);
         lmi::certify(&closed, &self.chain, unc.as_deref(), scale)
     }
 
@@ -318,34 +322,37 @@ impl<'a> Synthesis<'a> {
             let closed = self.closed_loops(&sol.k);
             let mss_radius = spectral::mss_radius(&closed, &self.chain);
             let scale = self.balancing(&sol);
-            let robust_margin = if mss_radius < 1.0 { self.robust_certificate(&sol.k, 1.0, &scale).ok().map(|c| c.margin) } else { None };
+            let robust_margin = if mss_radius < 1.0 { self.robust_certificate(&sol.k, &scale).ok().map(|c| c.margin) } else { None };
             MuOutcome { mss_radius, robust_margin, iterations: sol.iterations }
         });
         MuCandidate { mu, outcome }
     }
 }
 
-/// Evaluate the candidates in increasing μ; once some μ was certified, stop
-/// after two further candidates that are not (the margin has peaked).
+/// Evaluate every candidate μ, on all cores (each evaluation is independent
+/// and deterministic, so the table does not depend on the scheduling).
 pub fn search_mu(syn: &Synthesis) -> Vec<MuCandidate> {
-    let mut table = Vec::new();
-    let mut seen_certified = false;
-    let mut misses_after = 0;
-    for mu in mu_candidates() {
-        let c = syn.evaluate(mu);
-        let certified = c.outcome.as_ref().is_ok_and(|o| o.robust_margin.is_some());
-        table.push(c);
-        if certified {
-            seen_certified = true;
-            misses_after = 0;
-        } else if seen_certified {
-            misses_after += 1;
-            if misses_after == 2 {
-                break;
-            }
-        }
-    }
-    table
+    let candidates = mu_candidates();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(candidates.len());
+    let mut rows: Vec<(usize, MuCandidate)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(&mu) = candidates.get(i) else { break };
+                        done.push((i, syn.evaluate(mu)));
+                    }
+                    done
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().expect("a μ evaluation panicked")).collect()
+    });
+    rows.sort_by_key(|(i, _)| *i);
+    rows.into_iter().map(|(_, c)| c).collect()
 }
 
 /// Choose μ: the largest verified robust margin; among margins within 10 %
@@ -374,7 +381,7 @@ fn proof_error(proof: &'static str, names: &[String], e: lmi::Error) -> DesignEr
 }
 
 /// The vertex models' closed loops with the shipped gains, checked against the robust certificate.
-fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &[f64]) -> Result<Option<VertexCheck>, DesignError> {
+fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &lmi::Balance) -> Result<Option<VertexCheck>, DesignError> {
     let an = syn.analysis;
     if an.ranges.is_empty() {
         return Ok(None);
@@ -474,10 +481,10 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
         });
     }
     let nominal = lmi::certify(&closed, &syn.chain, None, &scale).map_err(|e| proof_error("coupled Lyapunov LMI", &names, e))?;
-    let robust = syn.robust_certificate(&solution.k, 1.0, &scale).map_err(|e| proof_error("robust S-procedure LMI", &names, e))?;
+    let robust = syn.robust_certificate(&solution.k, &scale).map_err(|e| proof_error("robust S-procedure LMI", &names, e))?;
     // The shipped f32 gains: the f64 certificates are checked against them
     // directly; only if one no longer holds is a new certificate solved for.
-    let unc_f32 = syn.closed_uncertainty(&k_red_f32, 1.0);
+    let unc_f32 = syn.closed_uncertainty(&k_red_f32);
     let recheck = |cert: &lmi::Certificate, unc: Option<&[ClosedLoopUncertainty]>| {
         let (m, _) = lmi::verify(cert, &closed_f32, &syn.chain, unc, &scale);
         (m > 0.0).then(|| lmi::Certificate { margin: m, ..cert.clone() })
@@ -490,9 +497,7 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
     };
     let robust_f32 = match recheck(&robust, unc_f32.as_deref()) {
         Some(c) => c,
-        None => {
-            syn.robust_certificate(&k_red_f32, 1.0, &scale).map_err(|e| proof_error("robust S-procedure LMI (f32 gains)", &names, e))?
-        }
+        None => syn.robust_certificate(&k_red_f32, &scale).map_err(|e| proof_error("robust S-procedure LMI (f32 gains)", &names, e))?,
     };
     let vertices = check_vertices(&syn, &k_red_f32, &robust_f32, &scale)?;
     let gamma = match &unc_f32 {

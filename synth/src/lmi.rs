@@ -12,7 +12,7 @@
 //! [ 0                   H_aᵀΨ_a    τ_a I   ]
 //! ```
 //!
-//! The SDP maximises a common strictness `t` with `tI ⪯ P_a ⪯ I`. Its answer
+//! The SDP maximises a common strictness `t` of all blocks with `P_a ⪯ I`. Its answer
 //! is not trusted: the returned `P_a, τ_a` are checked independently by a
 //! dense eigen-decomposition in f64, and only that check certifies.
 
@@ -92,6 +92,21 @@ fn sym_basis(n: usize, i: usize, j: usize) -> Mat {
     m
 }
 
+extern "C" {
+    /// From the system OpenBLAS that clarabel links (openblas-src, `system`).
+    fn openblas_set_num_threads(num_threads: std::os::raw::c_int);
+}
+
+/// The SDPs are small (blocks of at most a few dozen rows): OpenBLAS's own
+/// threads only add spin-waiting, and they oversubscribe the cores when the
+/// μ search runs candidates in parallel (measured: 2.3 s → 0.7 s).
+fn single_threaded_blas() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: a plain setter of OpenBLAS's global thread count, called once,
+    // before any BLAS call of this process's SDPs.
+    ONCE.call_once(|| unsafe { openblas_set_num_threads(1) });
+}
+
 /// An SDP in clarabel's form `min qᵀx  s.t. b − A x ∈ K`, built block by block.
 struct Sdp {
     nvars: usize,
@@ -121,6 +136,7 @@ impl Sdp {
     }
 
     fn solve(&self, q: &[f64]) -> Result<(Vec<f64>, String), Error> {
+        single_threaded_blas();
         let m = self.b.len();
         let mut sorted = self.triplets.clone();
         sorted.sort_by_key(|&(r, c, _)| (c, r));
@@ -147,10 +163,18 @@ impl Sdp {
             .tol_feas(1e-7)
             .build()
             .map_err(|e| Error::Solver(format!("{e:?}")))?;
+        let t0 = std::time::Instant::now();
         let mut solver = DefaultSolver::new(&p, q, &a, &self.b, &self.cones, settings).map_err(|e| Error::Solver(format!("{e:?}")))?;
         solver.solve();
         if std::env::var_os("EXO_SDP_DEBUG").is_some() {
-            eprintln!("sdp: {} vars, {} rows, {} iterations, {:?}", self.nvars, m, solver.info.iterations, solver.solution.status);
+            eprintln!(
+                "sdp: {} vars, {} rows, {} iterations, {:?}, setup+solve {:?}",
+                self.nvars,
+                m,
+                solver.info.iterations,
+                solver.solution.status,
+                t0.elapsed()
+            );
         }
         let status = solver.solution.status;
         let name = format!("{status:?}");
@@ -161,12 +185,64 @@ impl Sdp {
     }
 }
 
-/// Diagonal similarity `x = T x̃` applied to the closed loops and uncertainty.
-fn balance(closed: &[Mat], unc: Option<&[ClosedLoopUncertainty]>, scale: &[f64]) -> (Vec<Mat>, Option<Vec<ClosedLoopUncertainty>>) {
-    let t = Mat::diag(scale);
-    let t_inv = Mat::diag(&scale.iter().map(|s| 1.0 / s).collect::<Vec<_>>());
-    let a = closed.iter().map(|a| t_inv.matmul(a).matmul(&t)).collect();
-    let u = unc.map(|us| us.iter().map(|u| ClosedLoopUncertainty { h: t_inv.matmul(&u.h), e: u.e.matmul(&t) }).collect());
+/// A change of state coordinates `x = T x̃` that makes the SDP well
+/// conditioned. Any invertible `T` is valid: Lyapunov inequalities are
+/// invariant under similarity (`P̃ = Tᵀ P T`).
+#[derive(Debug, Clone)]
+pub struct Balance {
+    t: Mat,
+    t_inv: Mat,
+}
+
+impl Balance {
+    /// No change of coordinates.
+    pub fn identity(n: usize) -> Self {
+        Self { t: Mat::identity(n), t_inv: Mat::identity(n) }
+    }
+
+    /// `T = X^{-1/2}` for a symmetric positive definite `X` (e.g. the mean
+    /// Riccati cost matrix, close to a Lyapunov matrix of the closed loop):
+    /// in the new coordinates the expected certificate is near the identity,
+    /// so its strictness reads as a relative decrease per step.
+    pub fn from_spd(x: &Mat) -> Option<Self> {
+        let (values, vectors) = crate::dense::symmetric_eigen(x);
+        if !values.iter().all(|&v| v > 0.0 && v.is_finite()) {
+            return None;
+        }
+        let with = |f: &dyn Fn(f64) -> f64| {
+            let d = Mat::diag(&values.iter().map(|&v| f(v)).collect::<Vec<_>>());
+            vectors.matmul(&d).matmul(&vectors.t())
+        };
+        Some(Self { t: with(&|v| 1.0 / v.sqrt()), t_inv: with(&|v| v.sqrt()) })
+    }
+
+    /// `P̃ = Tᵀ P T`.
+    fn to_balanced(&self, p: &Mat) -> Mat {
+        self.t.t().matmul(p).matmul(&self.t).symmetrized()
+    }
+
+    /// `P = T⁻ᵀ P̃ T⁻¹`.
+    fn to_original(&self, p: &Mat) -> Mat {
+        self.t_inv.t().matmul(p).matmul(&self.t_inv).symmetrized()
+    }
+}
+
+/// Closed loops and uncertainty in the balanced coordinates:
+/// `Ã = T⁻¹ A T`, `H̃ = c T⁻¹ H`, `Ẽ = E T / c`, with `c` making
+/// ‖H̃‖ = ‖Ẽ‖ (`H Δ E` does not change, and the S-procedure multiplier τ
+/// then stays near 1, which the solver needs).
+fn balance(closed: &[Mat], unc: Option<&[ClosedLoopUncertainty]>, b: &Balance) -> (Vec<Mat>, Option<Vec<ClosedLoopUncertainty>>) {
+    let a = closed.iter().map(|a| b.t_inv.matmul(a).matmul(&b.t)).collect();
+    let u = unc.map(|us| {
+        us.iter()
+            .map(|u| {
+                let (h, e) = (b.t_inv.matmul(&u.h), u.e.matmul(&b.t));
+                let (nh, ne) = (h.norm_fro(), e.norm_fro());
+                let c = if nh > 0.0 && ne > 0.0 { (ne / nh).sqrt() } else { 1.0 };
+                ClosedLoopUncertainty { h: h.scale(c), e: e.scale(1.0 / c) }
+            })
+            .collect()
+    });
     (a, u)
 }
 
@@ -206,12 +282,12 @@ fn psi_of(p: &[Mat], chain: &Mat, a: usize) -> Mat {
 
 /// Find and verify a (robust, if `unc` is given) coupled Lyapunov certificate.
 ///
-/// `scale` is a diagonal state scaling used to balance the problem (any
-/// positive vector is valid; a good one makes the SDP well conditioned).
-pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>, scale: &[f64]) -> Result<Certificate, Error> {
+/// `balance` changes coordinates for the solver only; the certificate is
+/// returned in the original coordinates.
+pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>, balance_by: &Balance) -> Result<Certificate, Error> {
     let modes = closed.len();
     let n = closed[0].rows();
-    let (a_bal, u_bal) = balance(closed, unc, scale);
+    let (a_bal, u_bal) = balance(closed, unc, balance_by);
     let u_bal = u_bal.as_deref();
     let nsym = n * (n + 1) / 2;
     let robust = u_bal.is_some();
@@ -249,19 +325,15 @@ pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]
         terms.push((t_var, Mat::identity(dim).scale(-1.0)));
         sdp.add_psd(&Mat::zeros(dim, dim), &terms);
     }
-    // tI ⪯ P_a ⪯ I.
+    // P_a ⪯ I bounds the problem; P_a ⪰ tI is implied by the blocks above
+    // (their top-left block is P_a minus a positive semidefinite term).
     for a in 0..modes {
-        let mut lower = Vec::new();
         let mut upper = Vec::new();
         for j in 0..n {
             for i in 0..=j {
-                let basis = sym_basis(n, i, j);
-                lower.push((p_var(a, i, j), basis.clone()));
-                upper.push((p_var(a, i, j), basis.scale(-1.0)));
+                upper.push((p_var(a, i, j), sym_basis(n, i, j).scale(-1.0)));
             }
         }
-        lower.push((t_var, Mat::identity(n).scale(-1.0)));
-        sdp.add_psd(&Mat::zeros(n, n), &lower);
         sdp.add_psd(&Mat::identity(n), &upper);
     }
     let mut q = vec![0.0; nvars];
@@ -288,9 +360,7 @@ pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]
     if !(margin > 0.0) {
         return Err(Error::Infeasible { mode: tightest, min_eigenvalue: margin, status });
     }
-    // Back to the original coordinates: P = T⁻ᵀ P̃ T⁻¹.
-    let t_inv = Mat::diag(&scale.iter().map(|s| 1.0 / s).collect::<Vec<_>>());
-    let p = p_bal.iter().map(|pb| t_inv.matmul(pb).matmul(&t_inv)).collect();
+    let p = p_bal.iter().map(|pb| balance_by.to_original(pb)).collect();
     Ok(Certificate { p, tau, margin, tightest_mode: tightest })
 }
 
@@ -298,10 +368,15 @@ pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]
 /// gains, vertex models) and uncertainty: the smallest eigenvalue of any block
 /// in the balanced coordinates, and its mode (> 0 means the proof holds).
 /// With `unc = None` this is the Lyapunov decrease `P_a − A_aᵀ Ψ_a A_a`.
-pub fn verify(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>, scale: &[f64]) -> (f64, usize) {
-    let t = Mat::diag(scale);
-    let (a_bal, u_bal) = balance(closed, unc, scale);
-    let p_bal: Vec<Mat> = cert.p.iter().map(|p| t.matmul(p).matmul(&t)).collect();
+pub fn verify(
+    cert: &Certificate,
+    closed: &[Mat],
+    chain: &Mat,
+    unc: Option<&[ClosedLoopUncertainty]>,
+    balance_by: &Balance,
+) -> (f64, usize) {
+    let (a_bal, u_bal) = balance(closed, unc, balance_by);
+    let p_bal: Vec<Mat> = cert.p.iter().map(|p| balance_by.to_balanced(p)).collect();
     let mut worst = (f64::INFINITY, 0);
     for a in 0..closed.len() {
         let psi = psi_of(&p_bal, chain, a);
@@ -324,11 +399,10 @@ pub fn verify(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: Option<&[Clo
 /// The block is `M(γ) = M₀ + γ N` (γ multiplies the `Ψ_a H_a` blocks only),
 /// so it stays positive definite up to `γ* = 1/λ_max(L⁻¹ N L⁻ᵀ)`, `M₀ = L Lᵀ`.
 /// A lower bound on the best γ over all certificates (τ is not re-optimised).
-pub fn certified_scale(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: &[ClosedLoopUncertainty], scale: &[f64]) -> f64 {
-    let t = Mat::diag(scale);
-    let (a_bal, u_bal) = balance(closed, Some(unc), scale);
+pub fn certified_scale(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: &[ClosedLoopUncertainty], balance_by: &Balance) -> f64 {
+    let (a_bal, u_bal) = balance(closed, Some(unc), balance_by);
     let u_bal = u_bal.unwrap_or_default();
-    let p_bal: Vec<Mat> = cert.p.iter().map(|p| t.matmul(p).matmul(&t)).collect();
+    let p_bal: Vec<Mat> = cert.p.iter().map(|p| balance_by.to_balanced(p)).collect();
     let mut gamma = f64::INFINITY;
     for a in 0..closed.len() {
         let psi = psi_of(&p_bal, chain, a);
@@ -342,7 +416,7 @@ pub fn certified_scale(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: &[C
         };
         // L⁻¹ N L⁻ᵀ via two triangular solves: X = M₀⁻¹ N has the same
         // eigenvalues; form the symmetric version explicitly.
-        let l_inv = chol_lower_inverse(&chol, m0.rows());
+        let l_inv = chol.lower_inverse(m0.rows());
         let sym = l_inv.matmul(&nmat).matmul(&l_inv.t());
         let top = spectral::symmetric_eigenvalues(&sym).and_then(|v| v.last().copied()).unwrap_or(f64::INFINITY);
         if top > 0.0 {
@@ -350,11 +424,6 @@ pub fn certified_scale(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: &[C
         }
     }
     gamma
-}
-
-/// `L⁻¹` of a Cholesky factor, column by column.
-fn chol_lower_inverse(chol: &crate::dense::Cholesky, n: usize) -> Mat {
-    chol.lower_inverse(n)
 }
 
 #[cfg(test)]
@@ -373,7 +442,7 @@ mod tests {
         // x⁺ = a x with one mode: certified iff |a| < 1.
         let chain = Mat::identity(1);
         for (a, ok) in [(0.5, true), (0.99, true), (1.01, false), (-1.2, false)] {
-            let r = certify(&[Mat::diag(&[a])], &chain, None, &[1.0]);
+            let r = certify(&[Mat::diag(&[a])], &chain, None, &Balance::identity(1));
             assert_eq!(r.is_ok(), ok, "a = {a}: {r:?}");
         }
     }
@@ -387,7 +456,19 @@ mod tests {
         let chain = Mat::from_rows(&[&[0.5, 0.5], &[0.5, 0.5]]);
         let radius = spectral::mss_radius(&[a1.clone(), a2.clone()], &chain);
         assert!(radius > 1.0, "radius {radius}");
-        assert!(certify(&[a1, a2], &chain, None, &[1.0, 1.0]).is_err());
+        assert!(certify(&[a1, a2], &chain, None, &Balance::identity(2)).is_err());
+    }
+
+    #[test]
+    fn several_uncertainty_rows_add_up_to_their_norm() {
+        // H = [h h], E = [1; 1]: max |HΔE| over ‖Δ‖ ≤ 1 is ‖H‖‖E‖ = 2h,
+        // so x⁺ = (0.6 + HΔE) x is robustly stable iff h < 0.2.
+        let chain = Mat::identity(1);
+        let a = [Mat::diag(&[0.6])];
+        for (h, ok) in [(0.18, true), (0.195, true), (0.205, false), (0.3, false)] {
+            let u = [ClosedLoopUncertainty { h: Mat::from_rows(&[&[h, h]]), e: Mat::from_rows(&[&[1.0], &[1.0]]) }];
+            assert_eq!(certify(&a, &chain, Some(&u), &Balance::identity(1)).is_ok(), ok, "h = {h}");
+        }
     }
 
     #[test]
@@ -397,7 +478,7 @@ mod tests {
         let a = [Mat::diag(&[0.6])];
         for (gamma, ok) in [(0.3, true), (0.39, true), (0.41, false), (0.6, false)] {
             let u = [ClosedLoopUncertainty { h: Mat::diag(&[gamma]), e: Mat::diag(&[1.0]) }];
-            assert_eq!(certify(&a, &chain, Some(&u), &[1.0]).is_ok(), ok, "γ = {gamma}");
+            assert_eq!(certify(&a, &chain, Some(&u), &Balance::identity(1)).is_ok(), ok, "γ = {gamma}");
         }
     }
 }

@@ -141,7 +141,7 @@ fn run(cli: Cli) -> Result<u8, Failure> {
             if mu_table && d.mu_table.is_empty() {
                 let subject = &d.subject;
                 let syn = design::Synthesis::new(subject, &d.analysis).map_err(|e| input_error(e.to_string()))?;
-                let table: Vec<_> = design::mu_candidates().into_iter().map(|m| syn.evaluate(m)).collect();
+                let table = design::search_mu(&syn);
                 println!("μ trade-off (for reference; the file fixes μ = {}):", d.mu);
                 print!("{}", report::mu_table(&table, Some(d.mu)));
             }

@@ -34,11 +34,6 @@ impl ModeUncertainty {
     pub fn rows(&self) -> usize {
         self.e_f.rows()
     }
-
-    /// The same uncertainty scaled by `gamma` (ranges × gamma, to first order).
-    pub fn scaled(&self, gamma: f64) -> Self {
-        Self { h: self.h.scale(gamma), e_f: self.e_f.clone(), e_b: self.e_b.clone() }
-    }
 }
 
 /// An uncertain physical parameter.

@@ -55,7 +55,8 @@ fn a_refused_proof_exits_1_and_writes_nothing() {
     let dir = tempdir("refused");
     let src = std::fs::read_to_string(root().join("gains/paper.toml")).unwrap();
     let f = dir.join("big.toml");
-    std::fs::write(&f, src.replace("k_h = 0.2\nb_h = 0.3\nk_a = 0.25", "k_h = 0.6\nb_h = 0.6\nk_a = 0.6")).unwrap();
+    std::fs::write(&f, src.replace("k_h = 0.2\nb_h = 0.3\nk_a = 0.25", "k_h = 0.6\nb_h = 0.6\nk_a = 0.6").replace("mu = 1e7", "mu = 1e4"))
+        .unwrap();
     let o = exo(&["build", f.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("refused, nothing written"));

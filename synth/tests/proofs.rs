@@ -92,14 +92,15 @@ fn a_destabilising_chain_fails_where_each_mode_alone_is_stable() {
     let alternating = Mat::from_rows(&[&[0.0, 1.0], &[1.0, 0.0]]);
     let closed = [a1, a2];
     assert!(spectral::mss_radius(&closed, &staying) < 1.0);
-    assert!(lmi::certify(&closed, &staying, None, &[1.0, 1.0]).is_ok());
+    assert!(lmi::certify(&closed, &staying, None, &lmi::Balance::identity(2)).is_ok());
     assert!(spectral::mss_radius(&closed, &alternating) > 1.0);
-    assert!(lmi::certify(&closed, &alternating, None, &[1.0, 1.0]).is_err());
+    assert!(lmi::certify(&closed, &alternating, None, &lmi::Balance::identity(2)).is_err());
 }
 
 #[test]
 fn an_uncertainty_too_large_to_certify_is_refused_naming_the_proof() {
-    let text = PAPER.replace("k_h = 0.2\nb_h = 0.3\nk_a = 0.25", "k_h = 0.6\nb_h = 0.6\nk_a = 0.6");
+    // At μ = 1e4 the recursion converges, so the proof is what refuses.
+    let text = PAPER.replace("k_h = 0.2\nb_h = 0.3\nk_a = 0.25", "k_h = 0.6\nb_h = 0.6\nk_a = 0.6").replace("mu = 1e7", "mu = 1e4");
     match design::compile(&subject(&text)) {
         Err(DesignError::Proof { proof, mode, .. }) => {
             assert!(proof.contains("robust S-procedure") || proof.contains("vertex"), "{proof}");
@@ -123,7 +124,7 @@ fn non_convergence_is_an_error_naming_the_mode() {
 #[test]
 fn an_ill_conditioned_block_system_is_an_error() {
     // μ = ∞ with 6 uncertainty rows and one input: E_F + E_B K = 0 cannot hold.
-    let text = PAPER.replace("mu = 1e4", "mu = \"inf\"");
+    let text = PAPER.replace("mu = 1e7", "mu = \"inf\"");
     let e = design::compile(&subject(&text)).unwrap_err();
     assert!(matches!(e, DesignError::Recursion { error: rlqr::Error::IllConditioned { .. }, mu: Mu::Infinite, .. }), "{e:?}");
     assert!(e.to_string().contains("ill-conditioned"));
@@ -150,9 +151,9 @@ fn the_nominal_lqr_method_is_certified_against_the_same_uncertainty() {
         Ok(d) => {
             assert!(d.proofs.vertices.is_some(), "the vertices are checked for the nominal design too");
             // Without uncertainty rows the nominal gains are the μ-independent coupled Riccati gains.
-            let d2 = design::compile(&subject(&text.replace("mu = 1e4", "mu = \"inf\""))).unwrap();
+            let d2 = design::compile(&subject(&text.replace("mu = 1e7", "mu = \"inf\""))).unwrap();
             let diff = (0..5).map(|a| (0..8).map(|j| (d.k[a][j] - d2.k[a][j]).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
-            assert!(diff > 0.0, "μ = 1e4 is a finite penalty, so it differs slightly from μ = ∞");
+            assert!(diff > 0.0, "μ = 1e7 is a finite penalty, so it differs slightly from μ = ∞");
         }
         Err(DesignError::Proof { proof, .. }) => assert!(proof.contains("robust") || proof.contains("vertex"), "{proof}"),
         Err(e) => panic!("{e}"),
