@@ -8,5 +8,6 @@
 #![forbid(unsafe_code)]
 
 pub mod artifact;
+pub mod control;
 
 pub use artifact::{decode, encode, ArtifactError, Gains};

@@ -101,7 +101,7 @@ impl fmt::Display for Error {
             ),
             Error::IllConditioned { mode, iteration, condition } => write!(
                 f,
-                "block system of mode {mode} is ill-conditioned at step {iteration} (condition ≥ {condition:.2e} > {MAX_CONDITION:.0e}); μ is too large for this uncertainty structure"
+                "block system of mode {mode} is ill-conditioned at step {iteration} (condition ≥ {condition:.2e} > {MAX_CONDITION:.0e}): with uncertainty rows, μ is too large for them; without, the cost grows without bound in a weakly controllable direction"
             ),
             Error::NotPositiveDefinite { mode, iteration, what } => {
                 write!(f, "{what} of mode {mode} is not positive definite at step {iteration}")
@@ -123,11 +123,16 @@ struct ModeData {
     /// `W_a + B̂ R⁻¹ B̂ᵀ`.
     constant: Mat,
     n: usize,
+    /// μ = ∞ and no uncertainty rows: `W = 0`, and the step is the coupled
+    /// Riccati step, computed in its Ψ form (no Ψ⁻¹, whose condition number
+    /// grows with the cost of weakly controllable directions).
+    nominal: bool,
 }
 
 fn mode_data(sys: &ModeSystem, r_inv: &Mat, mu: Mu, alpha: f64) -> ModeData {
     let n = sys.f.rows();
     let unc = sys.uncertainty.as_ref().filter(|u| u.rows() > 0 && u.h.max_abs() > 0.0);
+    let nominal = unc.is_none() && mu == Mu::Infinite;
     let (f_hat, b_hat, w) = match unc {
         None => {
             let w = match mu {
@@ -150,7 +155,19 @@ fn mode_data(sys: &ModeSystem, r_inv: &Mat, mu: Mu, alpha: f64) -> ModeData {
         }
     };
     let constant = &w + &b_hat.matmul(r_inv).matmul(&b_hat.t());
-    ModeData { f_hat, b_hat, constant, n }
+    ModeData { f_hat, b_hat, constant, n, nominal }
+}
+
+/// One coupled Riccati step: `K = −(R + BᵀΨB)⁻¹ BᵀΨF`,
+/// `P = Q + FᵀΨF + FᵀΨB K`, `L = F + B K` (the Schur form with W = 0, l = 0,
+/// by the push-through identity).
+fn riccati_step(f: &Mat, b: &Mat, psi: &Mat, q: &Mat, r: &Mat) -> Option<(Mat, Mat, Mat)> {
+    let psi_b = psi.matmul(b);
+    let gram = Cholesky::new(&(r + &b.t().matmul(&psi_b)).symmetrized())?;
+    let k = -&gram.solve(&psi_b.t().matmul(f));
+    let p = (&(q + &f.t().matmul(psi).matmul(f)) + &f.t().matmul(&psi_b).matmul(&k)).symmetrized();
+    let l = f + &b.matmul(&k);
+    Some((k, p, l))
 }
 
 fn relative_change(new: &Mat, old: &Mat) -> f64 {
@@ -188,6 +205,21 @@ pub fn solve(pb: &Problem) -> Result<Solution, Error> {
                 }
             }
             let psi_chol = Cholesky::new(&psi).ok_or(Error::NotPositiveDefinite { mode: a, iteration, what: "Ψ" })?;
+            if d.nominal {
+                let (ka, pa, la) = riccati_step(&d.f_hat, &d.b_hat, &psi, pb.q, pb.r).ok_or(Error::NotPositiveDefinite {
+                    mode: a,
+                    iteration,
+                    what: "R + BᵀΨB",
+                })?;
+                condition_estimate = condition_estimate.max(psi_chol.condition_lower_bound());
+                if !(ka.is_finite() && pa.is_finite()) {
+                    return Err(Error::NonFinite { mode: a, iteration });
+                }
+                next_k.push(ka);
+                next_p.push(pa);
+                next_l.push(la);
+                continue;
+            }
             let psi_inv = psi_chol.inverse().symmetrized();
             let mut s = d.constant.clone();
             for i in 0..n {

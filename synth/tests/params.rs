@@ -125,7 +125,7 @@ fn inconsistent_runtime_settings_are_refused() {
     assert!(e.rule.contains("below gait.r1"), "{e}");
     let e = error_of(&with_line("epos_node_id = ", "epos_node_id = 0"));
     assert_eq!(e.key, "can.epos_node_id");
-    let e = error_of(&with_line("mu = 1e7", "mu = \"big\""));
+    let e = error_of(&with_line("mu = ", "mu = \"big\""));
     assert!(e.rule.contains("a positive number, \"inf\" or \"auto\""), "{e}");
     let e = error_of(&with_line("k_a = 0.25", "k_a = 1.5"));
     assert_eq!(e.key, "robust.uncertainty.k_a");

@@ -99,8 +99,7 @@ fn a_destabilising_chain_fails_where_each_mode_alone_is_stable() {
 
 #[test]
 fn an_uncertainty_too_large_to_certify_is_refused_naming_the_proof() {
-    // At μ = 1e4 the recursion converges, so the proof is what refuses.
-    let text = PAPER.replace("k_h = 0.2\nb_h = 0.3\nk_a = 0.25", "k_h = 0.6\nb_h = 0.6\nk_a = 0.6").replace("mu = 1e7", "mu = 1e4");
+    let text = PAPER.replace("k_h = 0.2\nb_h = 0.3\nk_a = 0.25", "k_h = 0.6\nb_h = 0.6\nk_a = 0.6");
     match design::compile(&subject(&text)) {
         Err(DesignError::Proof { proof, mode, .. }) => {
             assert!(proof.contains("robust S-procedure") || proof.contains("vertex"), "{proof}");
@@ -123,8 +122,8 @@ fn non_convergence_is_an_error_naming_the_mode() {
 
 #[test]
 fn an_ill_conditioned_block_system_is_an_error() {
-    // μ = ∞ with 6 uncertainty rows and one input: E_F + E_B K = 0 cannot hold.
-    let text = PAPER.replace("mu = 1e7", "mu = \"inf\"");
+    // R-LQR at μ = ∞ with 6 uncertainty rows and one input: E_F + E_B K = 0 cannot hold.
+    let text = rlqr_paper("\"inf\"");
     let e = design::compile(&subject(&text)).unwrap_err();
     assert!(matches!(e, DesignError::Recursion { error: rlqr::Error::IllConditioned { .. }, mu: Mu::Infinite, .. }), "{e:?}");
     assert!(e.to_string().contains("ill-conditioned"));
@@ -132,7 +131,7 @@ fn an_ill_conditioned_block_system_is_an_error() {
 
 #[test]
 fn weights_on_absolute_angles_or_a_singular_q_are_refused() {
-    let text = PAPER.replace("q = [1e-4, 1.0, 1e-2, 1e-3, 0.0, 1e-3, 0.0, 100.0]", "q = [1e-4, 1.0, 1e-2, 1e-3, 1.0, 1e-3, 0.0, 100.0]");
+    let text = PAPER.replace("q = [1e-4, 1e-2, 1e-2, 1e-3, 0.0, 1e-3, 0.0, 1e3]", "q = [1e-4, 1e-2, 1e-2, 1e-3, 1.0, 1e-3, 0.0, 1e3]");
     match design::compile(&subject(&text)) {
         Err(DesignError::Setting { key, rule }) => {
             assert_eq!(key, "weights.q");
@@ -140,24 +139,27 @@ fn weights_on_absolute_angles_or_a_singular_q_are_refused() {
         }
         other => panic!("{other:?}"),
     }
-    let text = PAPER.replace("q = [1e-4, 1.0, 1e-2, 1e-3, 0.0, 1e-3, 0.0, 100.0]", "q = [1e-4, 0.0, 1e-2, 1e-3, 0.0, 1e-3, 0.0, 100.0]");
+    let text = PAPER.replace("q = [1e-4, 1e-2, 1e-2, 1e-3, 0.0, 1e-3, 0.0, 1e3]", "q = [1e-4, 0.0, 1e-2, 1e-3, 0.0, 1e-3, 0.0, 1e3]");
     assert!(matches!(design::compile(&subject(&text)), Err(DesignError::Setting { .. })));
 }
 
+/// The paper's subject with the robust regulator of Algorithm 3 at `mu`.
+fn rlqr_paper(mu: &str) -> String {
+    let text = PAPER.replace("method = \"lqr\"", "method = \"rlqr\"").replace("mu = \"inf\"", &format!("mu = {mu}"));
+    assert!(text.contains("method = \"rlqr\""), "the paper file changed shape");
+    text
+}
+
 #[test]
-fn the_nominal_lqr_method_is_certified_against_the_same_uncertainty() {
-    let text = PAPER.replace("method = \"rlqr\"", "method = \"lqr\"");
-    match design::compile(&subject(&text)) {
-        Ok(d) => {
-            assert!(d.proofs.vertices.is_some(), "the vertices are checked for the nominal design too");
-            // Without uncertainty rows the nominal gains are the μ-independent coupled Riccati gains.
-            let d2 = design::compile(&subject(&text.replace("mu = 1e7", "mu = \"inf\""))).unwrap();
-            let diff = (0..5).map(|a| (0..8).map(|j| (d.k[a][j] - d2.k[a][j]).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
-            assert!(diff > 0.0, "μ = 1e7 is a finite penalty, so it differs slightly from μ = ∞");
-        }
-        Err(DesignError::Proof { proof, .. }) => assert!(proof.contains("robust") || proof.contains("vertex"), "{proof}"),
-        Err(e) => panic!("{e}"),
-    }
+fn the_nominal_and_the_robust_regulator_are_both_certified_and_differ() {
+    let nominal = design::compile(&subject(PAPER)).unwrap();
+    assert_eq!(nominal.method, exo_synth::params::MethodSetting::Lqr);
+    assert!(nominal.proofs.vertices.is_some(), "the nominal design is checked at the vertices too");
+    assert!(nominal.proofs.robust_f32.margin > 0.0);
+    let robust = design::compile(&subject(&rlqr_paper("1e7"))).unwrap();
+    assert!(robust.proofs.robust_f32.margin > 0.0);
+    let diff = (0..5).map(|a| (0..8).map(|j| (nominal.k[a][j] - robust.k[a][j]).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+    assert!(diff > 1.0, "the uncertainty penalty changes the gains");
 }
 
 #[test]

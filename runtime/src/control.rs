@@ -1,0 +1,365 @@
+//! Cascade control (Sec. III): outer interaction-torque loop (eq. 18) and
+//! inner Markovian torque loop `u = K_θ x`, plus the PID transparency
+//! baseline. Fixed-size state, no allocation, never panics.
+//!
+//! The shipped state is `x = [τ̇_r, τ_r, τ_i, φ̇_r, φ_r, φ̇_h, φ_h, e]` with
+//! `e⁺ = e + T_s (τ_r^d − τ_r)` (eq. 19) and `u = ω_m` the motor velocity
+//! command [rad/s at the motor].
+
+use crate::artifact::{Gains, STATE_DIM};
+
+/// What the controller measures each tick (already in joint units).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measured {
+    /// SEA torque `K_s (φ_w − φ_r)` from motor and link encoders [Nm].
+    pub tau_r: f32,
+    /// Motor velocity from the drive [rad/s at the motor]: gives
+    /// `τ̇_r = K_s (ω_m / N_r − φ̇_r)` exactly, without differentiating τ_r
+    /// (a filtered derivative adds lag that destabilises fast torque loops).
+    pub motor_velocity: f32,
+    /// Interaction torque from the F/T wrench on the knee axis [Nm].
+    pub tau_i: f32,
+    /// Link velocity [rad/s] and angle [rad].
+    pub dphi_r: f32,
+    pub phi_r: f32,
+    /// Human knee velocity [rad/s] and angle [rad] (IMU estimate).
+    pub dphi_h: f32,
+    pub phi_h: f32,
+}
+
+/// First-order low-pass filtered backward difference.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FilteredDerivative {
+    last: Option<f32>,
+    value: f32,
+}
+
+impl FilteredDerivative {
+    /// Update with sample `x`; `alpha = exp(−2π f_c T_s)`.
+    pub fn update(&mut self, x: f32, alpha: f32, ts: f32) -> f32 {
+        if let Some(last) = self.last {
+            let raw = (x - last) / ts;
+            self.value = alpha * self.value + (1.0 - alpha) * raw;
+        }
+        self.last = Some(x);
+        self.value
+    }
+
+    pub fn value(&self) -> f32 {
+        self.value
+    }
+}
+
+/// Smoothing factor of a first-order low-pass at `cutoff_hz` sampled every `ts`.
+pub fn lowpass_alpha(cutoff_hz: f32, ts: f32) -> f32 {
+    libm::expf(-2.0 * core::f32::consts::PI * cutoff_hz * ts)
+}
+
+/// Motor command limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandLimits {
+    /// |u| ≤ max [rad/s].
+    pub max: f32,
+    /// |u_n − u_{n−1}| ≤ max_step (= slew limit × T_s).
+    pub max_step: f32,
+}
+
+impl CommandLimits {
+    pub fn of(g: &Gains) -> Self {
+        Self { max: g.limits.max_motor_velocity_rad_s, max_step: g.limits.max_motor_slew_rad_s2 * g.ts_s }
+    }
+
+    /// Clamp `u` to the magnitude and slew limits around `previous`; a
+    /// non-finite request gives `previous` moved toward zero.
+    pub fn apply(&self, u: f32, previous: f32) -> f32 {
+        let u = if u.is_finite() { u } else { 0.0 };
+        let stepped = u.clamp(previous - self.max_step, previous + self.max_step);
+        stepped.clamp(-self.max, self.max)
+    }
+}
+
+/// Which controller runs (selected at start).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControllerKind {
+    Markovian,
+    Pid,
+}
+
+/// Per-leg controller state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Controller {
+    kind: ControllerKind,
+    /// Integral of the torque error (Markovian) or of τ_i (PID).
+    integral: f32,
+    dtau_i: FilteredDerivative,
+    mode: Option<usize>,
+    last_command: f32,
+}
+
+/// What one control step produced.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlOutput {
+    /// Motor velocity command after saturation and slew limit [rad/s].
+    pub command: f32,
+    /// The command before limits.
+    pub unlimited: f32,
+    /// Desired SEA torque of eq. (18) [Nm] (Markovian only).
+    pub tau_r_desired: f32,
+    /// Filtered dτ_i/dt [Nm/s].
+    pub dtau_i: f32,
+    /// The state vector used (Markovian only).
+    pub x: [f32; STATE_DIM],
+    /// True when a limit changed the command.
+    pub limited: bool,
+}
+
+impl Controller {
+    pub fn new(kind: ControllerKind) -> Self {
+        Self { kind, integral: 0.0, dtau_i: FilteredDerivative::default(), mode: None, last_command: 0.0 }
+    }
+
+    pub fn kind(&self) -> ControllerKind {
+        self.kind
+    }
+
+    pub fn integral(&self) -> f32 {
+        self.integral
+    }
+
+    /// Forget the history (after a stop): zero integral, command and filters.
+    pub fn reset(&mut self) {
+        *self = Self::new(self.kind);
+    }
+
+    /// Hold the actuator at rest while not running: keeps the filters warm,
+    /// the integral and the command at zero.
+    pub fn idle(&mut self, g: &Gains, m: &Measured) {
+        let alpha = lowpass_alpha(g.outer.derivative_cutoff_hz, g.ts_s);
+        self.dtau_i.update(m.tau_i, alpha, g.ts_s);
+        self.integral = 0.0;
+        self.last_command = 0.0;
+        self.mode = None;
+    }
+
+    /// One control step in Markov mode `mode` (an index into `g.modes`; an
+    /// out-of-range index keeps the previous mode, or mode 0).
+    pub fn step(&mut self, g: &Gains, mode: usize, m: &Measured) -> ControlOutput {
+        let ts = g.ts_s;
+        let alpha = lowpass_alpha(g.outer.derivative_cutoff_hz, ts);
+        let dtau_i = self.dtau_i.update(m.tau_i, alpha, ts);
+        let dtau_r = spring_rate(g, m);
+        let limits = CommandLimits::of(g);
+        let mode = if mode < g.modes.len() { mode } else { self.mode.unwrap_or(0) };
+        match self.kind {
+            ControllerKind::Markovian => {
+                // Outer loop, eq. (17) with K_p, K_d of eq. (18): τ_r^d = −K_p τ_i − K_d τ̇_i.
+                let gains = &g.modes[mode];
+                let tau_r_desired = -gains.outer_kp * m.tau_i - gains.outer_kd * dtau_i;
+                self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &limits)
+            }
+            ControllerKind::Pid => self.pid(g, m, dtau_i, &limits),
+        }
+    }
+
+    /// The inner Markovian torque loop alone, tracking a given `tau_r_desired`
+    /// (the outer loop bypassed; for tests and torque-mode experiments).
+    pub fn step_inner(&mut self, g: &Gains, mode: usize, m: &Measured, tau_r_desired: f32) -> ControlOutput {
+        let ts = g.ts_s;
+        let alpha = lowpass_alpha(g.outer.derivative_cutoff_hz, ts);
+        let dtau_i = self.dtau_i.update(m.tau_i, alpha, ts);
+        let dtau_r = spring_rate(g, m);
+        let mode = if mode < g.modes.len() { mode } else { self.mode.unwrap_or(0) };
+        self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &CommandLimits::of(g))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn inner(
+        &mut self,
+        g: &Gains,
+        mode: usize,
+        m: &Measured,
+        tau_r_desired: f32,
+        dtau_i: f32,
+        dtau_r: f32,
+        limits: &CommandLimits,
+    ) -> ControlOutput {
+        let gains = &g.modes[mode];
+        let state = |e: f32| [dtau_r, m.tau_r, m.tau_i, m.dphi_r, m.phi_r, m.dphi_h, m.phi_h, e];
+        let k = &gains.k;
+        // Bumpless switching: when θ changes, re-seat the integral so that the
+        // new gains give the command the old ones gave (if K_e allows it).
+        if let Some(previous) = self.mode {
+            if previous != mode && previous < g.modes.len() {
+                let x = state(self.integral);
+                let old = dot(&g.modes[previous].k, &x);
+                let new = dot(k, &x);
+                let ke = k[STATE_DIM - 1];
+                if ke.abs() > 1e-6 {
+                    let seated = self.integral + (old - new) / ke;
+                    if seated.is_finite() {
+                        self.integral = seated;
+                    }
+                }
+            }
+        }
+        self.mode = Some(mode);
+        let x = state(self.integral);
+        let unlimited = dot(k, &x);
+        let command = limits.apply(unlimited, self.last_command);
+        let limited = command != unlimited;
+        // Integrate e (eq. 19) unless the command is limited and the step
+        // would push it further into the limit (anti-windup).
+        let step = g.ts_s * (tau_r_desired - m.tau_r);
+        let push = k[STATE_DIM - 1] * step;
+        if !(limited && push * (unlimited - command) > 0.0) && step.is_finite() {
+            self.integral += step;
+        }
+        self.last_command = command;
+        ControlOutput { command, unlimited, tau_r_desired, dtau_i, x, limited }
+    }
+
+    fn pid(&mut self, g: &Gains, m: &Measured, dtau_i: f32, limits: &CommandLimits) -> ControlOutput {
+        // τ_i > 0: the robot pushes the human forward (φ_r ahead), so slow it down.
+        let p = &g.pid;
+        let unlimited = -(p.kp * m.tau_i + p.ki * self.integral + p.kd * dtau_i);
+        let command = limits.apply(unlimited, self.last_command);
+        let limited = command != unlimited;
+        let step = g.ts_s * m.tau_i;
+        let push = -p.ki * step;
+        if !(limited && push * (unlimited - command) > 0.0) && step.is_finite() {
+            self.integral += step;
+        }
+        self.last_command = command;
+        ControlOutput { command, unlimited, tau_r_desired: 0.0, dtau_i, x: [0.0; STATE_DIM], limited }
+    }
+}
+
+/// `τ̇_r = K_s (φ̇_w − φ̇_r)` with `φ̇_w = ω_m / N_r` (eq. 3 differentiated).
+fn spring_rate(g: &Gains, m: &Measured) -> f32 {
+    g.robot.ks * (m.motor_velocity / g.robot.nr - m.dphi_r)
+}
+
+fn dot(a: &[f32; STATE_DIM], b: &[f32; STATE_DIM]) -> f32 {
+    let mut s = 0.0;
+    for i in 0..STATE_DIM {
+        s += a[i] * b[i];
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper() -> Gains {
+        crate::artifact::decode(include_bytes!("../../gains/paper.gains")).expect("the committed artifact decodes")
+    }
+
+    fn at_rest() -> Measured {
+        Measured::default()
+    }
+
+    #[test]
+    fn command_is_the_gain_times_the_state() {
+        let g = paper();
+        let mut c = Controller::new(ControllerKind::Markovian);
+        let m = Measured { tau_r: 0.5, motor_velocity: 3.0, tau_i: 0.2, dphi_r: 0.01, phi_r: 0.3, dphi_h: -0.02, phi_h: 0.25 };
+        let o = c.step_inner(&g, 1, &m, 0.0);
+        // Integral zero on the first sample; τ̇_r = K_s (ω_m/N_r − φ̇_r).
+        let k = &g.modes[1].k;
+        let dtau_r = 105.0 * (3.0 / 150.0 - 0.01);
+        let expected = k[0] * dtau_r + k[1] * 0.5 + k[2] * 0.2 + k[3] * 0.01 + k[5] * -0.02;
+        assert!((o.unlimited - expected).abs() < 1e-5, "{} vs {expected}", o.unlimited);
+        assert_eq!(o.x[4], 0.3, "φ_r is in the state but its gain is 0");
+    }
+
+    #[test]
+    fn saturation_and_slew_bound_every_command() {
+        let g = paper();
+        let lim = CommandLimits::of(&g);
+        let mut c = Controller::new(ControllerKind::Markovian);
+        let mut last = 0.0f32;
+        for k in 0..400 {
+            let m = Measured { tau_r: if k % 50 < 25 { -200.0 } else { 200.0 }, tau_i: 30.0, ..at_rest() };
+            let o = c.step(&g, k % 5, &m);
+            assert!(o.command.abs() <= lim.max + 1e-3);
+            assert!((o.command - last).abs() <= lim.max_step * 1.0001 + 1e-4, "slew at step {k}");
+            last = o.command;
+        }
+    }
+
+    #[test]
+    fn non_finite_measurements_never_give_a_non_finite_command() {
+        let g = paper();
+        let mut c = Controller::new(ControllerKind::Markovian);
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let o = c.step(&g, 2, &Measured { tau_i: bad, ..at_rest() });
+            assert!(o.command.is_finite());
+            assert!(c.integral().is_finite());
+        }
+        let mut p = Controller::new(ControllerKind::Pid);
+        assert!(p.step(&g, 0, &Measured { tau_i: f32::NAN, ..at_rest() }).command.is_finite());
+    }
+
+    #[test]
+    fn anti_windup_freezes_the_integral_in_saturation() {
+        let g = paper();
+        // A torque error that the saturated command cannot remove.
+        let mut free = Controller::new(ControllerKind::Markovian);
+        let mut held = Controller::new(ControllerKind::Markovian);
+        let m = Measured { tau_r: 0.0, ..at_rest() };
+        for _ in 0..20 {
+            let o = free.step_inner(&g, 0, &m, 1.0);
+            assert!(!o.limited);
+            held.step_inner(&g, 0, &m, 1e6);
+        }
+        // Unsaturated: the integral grows linearly at T_s·error.
+        assert!((free.integral() - 20.0 * g.ts_s).abs() < 1e-5, "{}", free.integral());
+        // Saturated: once the command sits on the limit the integral stops.
+        let frozen = held.integral();
+        for _ in 0..100 {
+            let o = held.step_inner(&g, 0, &m, 1e6);
+            assert!(o.limited);
+        }
+        assert_eq!(held.integral(), frozen);
+    }
+
+    #[test]
+    fn mode_switches_are_bumpless_and_gains_follow_the_mode() {
+        let g = paper();
+        let mut c = Controller::new(ControllerKind::Markovian);
+        let m = Measured { tau_r: 1.0, tau_i: -0.5, dphi_r: 0.2, dphi_h: 0.25, ..at_rest() };
+        for _ in 0..50 {
+            c.step_inner(&g, 0, &m, 1.0);
+        }
+        let before = c.step_inner(&g, 0, &m, 1.0).unlimited;
+        let after = c.step_inner(&g, 3, &m, 1.0).unlimited;
+        assert!((after - before).abs() < 1e-3 * before.abs().max(1.0), "bump {before} → {after}");
+        // Without re-seating, the gains of ISW would give a different command.
+        let x = c.step_inner(&g, 3, &m, 1.0).x;
+        let k_isw = dot(&g.modes[3].k, &x);
+        let k_lr = dot(&g.modes[0].k, &x);
+        assert!((k_isw - k_lr).abs() > 1e-3);
+    }
+
+    #[test]
+    fn pid_pushes_against_the_interaction_torque() {
+        let g = paper();
+        let mut c = Controller::new(ControllerKind::Pid);
+        let o = c.step(&g, 0, &Measured { tau_i: 2.0, ..at_rest() });
+        assert!(o.command < 0.0, "τ_i > 0 (robot ahead) must slow the motor: {}", o.command);
+        let mut c = Controller::new(ControllerKind::Pid);
+        assert!(c.step(&g, 0, &Measured { tau_i: -2.0, ..at_rest() }).command > 0.0);
+    }
+
+    #[test]
+    fn filtered_derivative_of_a_ramp_converges_to_its_slope() {
+        let mut d = FilteredDerivative::default();
+        let alpha = lowpass_alpha(15.0, 0.005);
+        let mut v = 0.0;
+        for k in 0..200 {
+            v = d.update(3.0 * k as f32 * 0.005, alpha, 0.005);
+        }
+        assert!((v - 3.0).abs() < 1e-3, "{v}");
+    }
+}

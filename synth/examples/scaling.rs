@@ -1,0 +1,90 @@
+//! Scaling table of the synthesis steps with the number of modes and states,
+//! one timed run per case (the large SDPs take seconds, too long for
+//! criterion's ten samples). Random jump systems with spectral radius near 1,
+//! one input, chain 0.9 stay / rest uniform.
+//!
+//! `cargo run --release -p exo-synth --example scaling [-- MAX_STATES]`
+
+use exo_synth::dense::Mat;
+use exo_synth::rlqr::{self, ModeSystem, Mu};
+use exo_synth::{lmi, spectral};
+use std::time::Instant;
+
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
+fn random(modes: usize, n: usize) -> (Vec<ModeSystem>, Mat) {
+    let mut rng = Lcg(42 + (modes * 100 + n) as u64);
+    let systems = (0..modes)
+        .map(|_| {
+            let noise: Vec<f64> = (0..n * n).map(|_| rng.next()).collect();
+            let f = Mat::from_fn(n, n, |i, j| (if i == j { 0.8 } else { 0.0 }) + 0.5 * noise[i * n + j] / (n as f64).sqrt());
+            let bn: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+            let b = Mat::from_fn(n, 1, |i, _| bn[i]);
+            ModeSystem { f, b, uncertainty: None }
+        })
+        .collect();
+    let chain = Mat::from_fn(modes, modes, |i, j| {
+        if modes == 1 {
+            1.0
+        } else if i == j {
+            0.9
+        } else {
+            0.1 / (modes - 1) as f64
+        }
+    });
+    (systems, chain)
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn main() {
+    let max_states: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(32);
+    let mut cases: Vec<(usize, usize)> = [1, 2, 4, 8, 16, 32].iter().map(|&m| (m, 6)).collect();
+    cases.extend([8, 12, 16, 24, 32].iter().filter(|&&n| n <= max_states).map(|&n| (5, n)));
+    println!("| modes | states | iterations | recursion [ms] | MSS radius [ms] | Lyapunov SDP [ms] | certified |");
+    println!("|---|---|---|---|---|---|---|");
+    for (modes, n) in cases {
+        let (sys, chain) = random(modes, n);
+        let (q, r) = (Mat::identity(n), Mat::identity(1));
+        let pb = rlqr::Problem {
+            modes: &sys,
+            chain: &chain,
+            q: &q,
+            r: &r,
+            mu: Mu::Infinite,
+            alpha: 0.5,
+            tolerance: 1e-10,
+            max_iterations: 100_000,
+        };
+        let _ = rlqr::solve(&pb); // warm-up
+        let t = Instant::now();
+        let sol = match rlqr::solve(&pb) {
+            Ok(s) => s,
+            Err(e) => {
+                println!("| {modes} | {n} | — | failed: {e} | | | |");
+                continue;
+            }
+        };
+        let t_rec = ms(t);
+        let closed: Vec<Mat> = sys.iter().zip(&sol.k).map(|(s, k)| &s.f + &s.b.matmul(k)).collect();
+        let t = Instant::now();
+        let radius = spectral::mss_radius(&closed, &chain);
+        let t_mss = ms(t);
+        let t = Instant::now();
+        let cert = lmi::certify(&closed, &chain, None, &lmi::Balance::identity(n));
+        let t_sdp = ms(t);
+        println!(
+            "| {modes} | {n} | {} | {t_rec:.2} | {t_mss:.2} | {t_sdp:.1} | {} (radius {radius:.4}) |",
+            sol.iterations,
+            if cert.is_ok() { "yes" } else { "no" }
+        );
+    }
+}

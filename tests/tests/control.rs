@@ -1,0 +1,61 @@
+//! The runtime's inner Markovian torque loop in closed loop with the
+//! synthesised design model (exo-synth's discrete 8-state model of the
+//! paper's subject, human at rest): τ_r must track τ_r^d.
+
+use exo_runtime::artifact::{self, Gains};
+use exo_runtime::control::{Controller, ControllerKind, Measured};
+use exo_synth::dense::Mat;
+use exo_synth::model::{self, Physical};
+use exo_synth::params::Subject;
+use std::path::Path;
+
+fn paper() -> (Subject, Gains) {
+    let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+    let s = Subject::load(&root.join("gains/paper.toml")).unwrap();
+    let g = artifact::decode(&std::fs::read(root.join("gains/paper.gains")).unwrap()).unwrap();
+    (s, g)
+}
+
+fn measured(x: &Mat) -> Measured {
+    Measured {
+        tau_r: x[(1, 0)] as f32,
+        // φ̇_w = τ̇_r / K_s + φ̇_r, at the motor through N_r.
+        motor_velocity: (150.0 * (x[(0, 0)] / 105.0 + x[(3, 0)])) as f32,
+        tau_i: x[(2, 0)] as f32,
+        dphi_r: x[(3, 0)] as f32,
+        phi_r: x[(4, 0)] as f32,
+        dphi_h: x[(5, 0)] as f32,
+        phi_h: x[(6, 0)] as f32,
+    }
+}
+
+/// τ_r over time for a constant τ_r^d, human at rest (φ̇_eq = 0).
+fn track(s: &Subject, g: &Gains, mode: usize, target: f32, seconds: f64) -> Vec<f64> {
+    let p = Physical::of_subject(s)[mode];
+    let d = model::discrete(&p, s.model.variant, s.model.ts_s);
+    let mut x = Mat::zeros(8, 1);
+    let mut c = Controller::new(ControllerKind::Markovian);
+    let mut out = Vec::new();
+    for _ in 0..(seconds / s.model.ts_s) as usize {
+        let o = c.step_inner(g, mode, &measured(&x), target);
+        assert!(o.command.abs() <= g.limits.max_motor_velocity_rad_s);
+        x = &d.f.matmul(&x) + &d.b.scale(o.command as f64);
+        out.push(x[(1, 0)]);
+    }
+    out
+}
+
+#[test]
+fn the_inner_loop_tracks_a_torque_step_in_every_mode() {
+    let (s, g) = paper();
+    for mode in 0..g.modes.len() {
+        let tau = track(&s, &g, mode, 2.0, 3.0);
+        let rise = tau.iter().position(|&t| t >= 1.8).map(|i| i as f64 * s.model.ts_s);
+        let last = *tau.last().unwrap();
+        let peak = tau.iter().fold(0.0f64, |m, &t| m.max(t));
+        println!("mode {}: 90 % rise {rise:?} s, τ_r(3 s) = {last:.4} Nm, peak {peak:.3} Nm", g.modes[mode].name);
+        assert!((last - 2.0).abs() < 0.01, "mode {mode}: τ_r settles at {last}, not 2 Nm");
+        assert!(peak < 2.4, "mode {mode}: overshoot to {peak}");
+        assert!(rise.is_some_and(|r| r < 0.2), "mode {mode}: a torque loop must rise within 0.2 s, took {rise:?}");
+    }
+}
