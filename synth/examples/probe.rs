@@ -1,6 +1,6 @@
 //! Quick design probe: certification figures and the inner-loop step
 //! response (τ_r^d = 2 Nm, human at rest) on the design model, per mode.
-use exo_runtime::control::{Controller, ControllerKind, Measured};
+use exo_runtime::control::{Controller, ControllerKind};
 use exo_synth::{artifact, dense::Mat, design, model, params::Subject};
 fn main() {
     let s = Subject::load(std::path::Path::new(&std::env::args().nth(1).unwrap())).unwrap();
@@ -20,15 +20,7 @@ fn main() {
         let mut c = Controller::new(ControllerKind::Markovian);
         let (mut rise, mut peak, mut peak_u) = (None, 0.0f64, 0.0f32);
         for k in 0..4000 {
-            let m = Measured {
-                tau_r: x[(1, 0)] as f32,
-                motor_velocity: (150.0 * (x[(0, 0)] / 105.0 + x[(3, 0)])) as f32,
-                tau_i: x[(2, 0)] as f32,
-                dphi_r: x[(3, 0)] as f32,
-                phi_r: x[(4, 0)] as f32,
-                dphi_h: x[(5, 0)] as f32,
-                phi_h: x[(6, 0)] as f32,
-            };
+            let m = model::measurements(&p, &x);
             let o = c.step_inner(&g, mode, &m, 2.0);
             peak_u = peak_u.max(o.command.abs());
             x = &dm.f.matmul(&x) + &dm.b.scale(o.command as f64);
@@ -49,15 +41,7 @@ fn main() {
         for k in 0..2000 {
             let t = k as f64 * 0.005;
             let w = 0.5 * std::f64::consts::PI * (std::f64::consts::PI * t).cos();
-            let m = Measured {
-                tau_r: x[(1, 0)] as f32,
-                motor_velocity: (150.0 * (x[(0, 0)] / 105.0 + x[(3, 0)])) as f32,
-                tau_i: x[(2, 0)] as f32,
-                dphi_r: x[(3, 0)] as f32,
-                phi_r: x[(4, 0)] as f32,
-                dphi_h: x[(5, 0)] as f32,
-                phi_h: x[(6, 0)] as f32,
-            };
+            let m = model::measurements(&p, &x);
             let (u, trd) = if on {
                 let o = c.step(&g, 0, &m);
                 (o.command as f64, o.tau_r_desired as f64)

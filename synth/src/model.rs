@@ -164,6 +164,21 @@ pub fn discrete(p: &Physical, variant: Variant, ts: f64) -> Discrete {
     augment(&phi, &gb, &gg, ts)
 }
 
+/// What the runtime's sensors would report for a design-model state `x`
+/// (8×1): the motor velocity is `N_r φ̇_w` with `φ̇_w = τ̇_r / K_s + φ̇_r`.
+/// For closed-loop tests of the runtime controller on the design model.
+pub fn measurements(p: &Physical, x: &Mat) -> exo_runtime::control::Measured {
+    exo_runtime::control::Measured {
+        tau_r: x[(1, 0)] as f32,
+        motor_velocity: (p.n_r * (x[(0, 0)] / p.k_s + x[(3, 0)])) as f32,
+        tau_i: x[(2, 0)] as f32,
+        dphi_r: x[(3, 0)] as f32,
+        phi_r: x[(4, 0)] as f32,
+        dphi_h: x[(5, 0)] as f32,
+        phi_h: x[(6, 0)] as f32,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -3,7 +3,7 @@
 //! paper's subject, human at rest): τ_r must track τ_r^d.
 
 use exo_runtime::artifact::{self, Gains};
-use exo_runtime::control::{Controller, ControllerKind, Measured};
+use exo_runtime::control::{Controller, ControllerKind};
 use exo_synth::dense::Mat;
 use exo_synth::model::{self, Physical};
 use exo_synth::params::Subject;
@@ -16,19 +16,6 @@ fn paper() -> (Subject, Gains) {
     (s, g)
 }
 
-fn measured(x: &Mat) -> Measured {
-    Measured {
-        tau_r: x[(1, 0)] as f32,
-        // φ̇_w = τ̇_r / K_s + φ̇_r, at the motor through N_r.
-        motor_velocity: (150.0 * (x[(0, 0)] / 105.0 + x[(3, 0)])) as f32,
-        tau_i: x[(2, 0)] as f32,
-        dphi_r: x[(3, 0)] as f32,
-        phi_r: x[(4, 0)] as f32,
-        dphi_h: x[(5, 0)] as f32,
-        phi_h: x[(6, 0)] as f32,
-    }
-}
-
 /// τ_r over time for a constant τ_r^d, human at rest (φ̇_eq = 0).
 fn track(s: &Subject, g: &Gains, mode: usize, target: f32, seconds: f64) -> Vec<f64> {
     let p = Physical::of_subject(s)[mode];
@@ -37,7 +24,7 @@ fn track(s: &Subject, g: &Gains, mode: usize, target: f32, seconds: f64) -> Vec<
     let mut c = Controller::new(ControllerKind::Markovian);
     let mut out = Vec::new();
     for _ in 0..(seconds / s.model.ts_s) as usize {
-        let o = c.step_inner(g, mode, &measured(&x), target);
+        let o = c.step_inner(g, mode, &model::measurements(&p, &x), target);
         assert!(o.command.abs() <= g.limits.max_motor_velocity_rad_s);
         x = &d.f.matmul(&x) + &d.b.scale(o.command as f64);
         out.push(x[(1, 0)]);
