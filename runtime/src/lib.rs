@@ -9,5 +9,6 @@
 
 pub mod artifact;
 pub mod control;
+pub mod supervisor;
 
 pub use artifact::{decode, encode, ArtifactError, Gains};

@@ -1,7 +1,7 @@
 //! Scaling table of the synthesis steps with the number of modes and states,
 //! one timed run per case (the large SDPs take seconds, too long for
-//! criterion's ten samples). Random jump systems with spectral radius near 1,
-//! one input, chain 0.9 stay / rest uniform.
+//! criterion's ten samples). Random jump systems, each mode scaled to
+//! spectral radius 1.02, one random input, chain 0.9 stay / rest uniform.
 //!
 //! `cargo run --release -p exo-synth --example scaling [-- MAX_STATES]`
 
@@ -23,7 +23,9 @@ fn random(modes: usize, n: usize) -> (Vec<ModeSystem>, Mat) {
     let systems = (0..modes)
         .map(|_| {
             let noise: Vec<f64> = (0..n * n).map(|_| rng.next()).collect();
-            let f = Mat::from_fn(n, n, |i, j| (if i == j { 0.8 } else { 0.0 }) + 0.5 * noise[i * n + j] / (n as f64).sqrt());
+            let raw = Mat::from_fn(n, n, |i, j| noise[i * n + j]);
+            // Each mode slightly unstable alone (spectral radius 1.02).
+            let f = raw.scale(1.02 / spectral::spectral_radius(&raw));
             let bn: Vec<f64> = (0..n).map(|_| rng.next()).collect();
             let b = Mat::from_fn(n, 1, |i, _| bn[i]);
             ModeSystem { f, b, uncertainty: None }
