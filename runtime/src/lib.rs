@@ -6,9 +6,14 @@
 //! the controller reads it through [`artifact::decode`].
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_code)]
+// `!(x > 0.0)` is deliberate: it is true for NaN, so a NaN fails the check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Small fixed-size vector code indexes several arrays with one loop variable.
+#![allow(clippy::needless_range_loop)]
 
 pub mod artifact;
 pub mod control;
+pub mod estimator;
 pub mod supervisor;
 
 pub use artifact::{decode, encode, ArtifactError, Gains};

@@ -1,0 +1,396 @@
+//! Human joint state estimation from IMUs (Sec. II-B, Algorithm 1).
+//!
+//! Per IMU: quaternion prediction from the gyro, a measurement quaternion
+//! from one adaptive-step gradient-descent step on the gravity error
+//! (`μ = μ0 + β T_s |ω|`), and a Kalman update with process noise `Q` (the
+//! printed prediction `P = G P Gᵀ` lacks it). With `P₀ = p I`, `Q = q I`,
+//! `S = s I`, `H = I` and an orthogonal `G` (the exact rotation), every
+//! covariance stays a multiple of the identity, so the filter carries a
+//! scalar `p` — the same numbers as the 4×4 algebra at a fraction of the work.
+//!
+//! Conventions: quaternions `[w, x, y, z]` rotate sensor-frame vectors into an
+//! earth frame with z up (`v_E = q v_S q*`); the accelerometer measures the
+//! specific force (+9.81 m/s² on the up axis at rest).
+
+use crate::artifact::EstimatorConfig;
+use libm::{atan2f, cosf, expf, sinf, sqrtf};
+
+/// A unit quaternion `[w, x, y, z]`.
+pub type Quat = [f32; 4];
+
+pub const IDENTITY: Quat = [1.0, 0.0, 0.0, 0.0];
+
+pub fn mul(a: &Quat, b: &Quat) -> Quat {
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
+}
+
+pub fn conj(q: &Quat) -> Quat {
+    [q[0], -q[1], -q[2], -q[3]]
+}
+
+fn norm4(q: &Quat) -> f32 {
+    sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+}
+
+/// `q / |q|`, or the identity for a zero or non-finite quaternion.
+pub fn normalized(q: &Quat) -> Quat {
+    let n = norm4(q);
+    if n.is_finite() && n > 1e-12 {
+        [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+    } else {
+        IDENTITY
+    }
+}
+
+fn norm3(v: &[f32; 3]) -> f32 {
+    sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+}
+
+/// Rotation by angle `|v|` about `v` (a rotation vector) as a quaternion.
+pub fn from_rotation_vector(v: &[f32; 3]) -> Quat {
+    let angle = norm3(v);
+    if angle < 1e-9 {
+        return normalized(&[1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]]);
+    }
+    let s = sinf(0.5 * angle) / angle;
+    [cosf(0.5 * angle), v[0] * s, v[1] * s, v[2] * s]
+}
+
+/// `q v q*` for a vector `v`.
+pub fn rotate(q: &Quat, v: &[f32; 3]) -> [f32; 3] {
+    let p = mul(&mul(q, &[0.0, v[0], v[1], v[2]]), &conj(q));
+    [p[1], p[2], p[3]]
+}
+
+/// Heading ψ (rotation about the earth's z axis) of `q`.
+pub fn heading(q: &Quat) -> f32 {
+    atan2f(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+}
+
+/// `q` with its heading removed: `q(−ψ) ⊗ q`, the "remove yaw" step of Algorithm 1.
+pub fn without_heading(q: &Quat) -> Quat {
+    let psi = heading(q);
+    normalized(&mul(&[cosf(-0.5 * psi), 0.0, 0.0, sinf(-0.5 * psi)], q))
+}
+
+/// The attitude that makes the accelerometer point up, with zero heading.
+pub fn tilt_from_accelerometer(acc: &[f32; 3]) -> Option<Quat> {
+    let n = norm3(acc);
+    if !(n.is_finite() && n > 1e-3) {
+        return None;
+    }
+    let a = [acc[0] / n, acc[1] / n, acc[2] / n];
+    // Shortest rotation taking the sensor's measured up `a` to earth z.
+    let w = 1.0 + a[2];
+    if w < 1e-6 {
+        return Some([0.0, 1.0, 0.0, 0.0]); // upside down: half turn about x
+    }
+    Some(normalized(&[w, a[1], -a[0], 0.0]))
+}
+
+/// Gradient of the gravity error `½|R(q)ᵀ e_z − â|²` with respect to `q`
+/// (Madgwick's objective and Jacobian).
+fn gravity_gradient(q: &Quat, a: &[f32; 3]) -> Quat {
+    let [q0, q1, q2, q3] = *q;
+    let f = [2.0 * (q1 * q3 - q0 * q2) - a[0], 2.0 * (q0 * q1 + q2 * q3) - a[1], 2.0 * (0.5 - q1 * q1 - q2 * q2) - a[2]];
+    [
+        -2.0 * q2 * f[0] + 2.0 * q1 * f[1],
+        2.0 * q3 * f[0] + 2.0 * q0 * f[1] - 4.0 * q1 * f[2],
+        -2.0 * q0 * f[0] + 2.0 * q3 * f[1] - 4.0 * q2 * f[2],
+        2.0 * q1 * f[0] + 2.0 * q2 * f[1],
+    ]
+}
+
+/// First-order low-pass, one per signal axis.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct LowPass3 {
+    y: [f32; 3],
+    primed: bool,
+}
+
+impl LowPass3 {
+    fn apply(&mut self, x: &[f32; 3], cutoff_hz: f32, dt: f32) -> [f32; 3] {
+        if cutoff_hz <= 0.0 {
+            return *x;
+        }
+        if !self.primed {
+            self.y = *x;
+            self.primed = true;
+            return *x;
+        }
+        let alpha = 1.0 - expf(-2.0 * core::f32::consts::PI * cutoff_hz * dt);
+        for i in 0..3 {
+            self.y[i] += alpha * (x[i] - self.y[i]);
+        }
+        self.y
+    }
+}
+
+/// One IMU's attitude filter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuFilter {
+    q: Quat,
+    /// Isotropic covariance `P = p I₄`.
+    p: f32,
+    initialised: bool,
+    gyro_lp: LowPass3,
+    acc_lp: LowPass3,
+}
+
+impl Default for ImuFilter {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ImuFilter {
+    pub const fn new() -> Self {
+        Self {
+            q: IDENTITY,
+            p: 1.0,
+            initialised: false,
+            gyro_lp: LowPass3 { y: [0.0; 3], primed: false },
+            acc_lp: LowPass3 { y: [0.0; 3], primed: false },
+        }
+    }
+
+    /// The current attitude (sensor → earth).
+    pub fn attitude(&self) -> Quat {
+        self.q
+    }
+
+    pub fn is_initialised(&self) -> bool {
+        self.initialised
+    }
+
+    /// One sample: gyro [rad/s] and accelerometer [m/s²] in the sensor frame,
+    /// `dt` since the previous sample [s]. Non-finite or degenerate inputs are
+    /// skipped (prediction only, or nothing); the attitude never becomes NaN.
+    pub fn update(&mut self, cfg: &EstimatorConfig, gyro: &[f32; 3], acc: &[f32; 3], dt: f32) -> Quat {
+        let gyro_ok = gyro.iter().all(|v| v.is_finite());
+        let acc_ok = acc.iter().all(|v| v.is_finite()) && norm3(acc) > 0.1;
+        if !(dt.is_finite() && dt > 0.0 && dt < 1.0) {
+            return self.q;
+        }
+        if !self.initialised {
+            self.p = cfg.initial_covariance;
+            if let Some(q) = acc.iter().all(|v| v.is_finite()).then(|| tilt_from_accelerometer(acc)).flatten() {
+                self.q = q;
+                self.initialised = true;
+            }
+            if gyro_ok {
+                self.gyro_lp.apply(gyro, cfg.lowpass_hz, dt);
+            }
+            if acc_ok {
+                self.acc_lp.apply(acc, cfg.lowpass_hz, dt);
+            }
+            return self.q;
+        }
+        // Prediction: exact rotation by ω dt, covariance plus process noise.
+        let w = if gyro_ok { self.gyro_lp.apply(gyro, cfg.lowpass_hz, dt) } else { [0.0; 3] };
+        let predicted = normalized(&mul(&self.q, &from_rotation_vector(&[w[0] * dt, w[1] * dt, w[2] * dt])));
+        let p_pred = self.p + cfg.process_noise;
+        if !acc_ok {
+            self.q = predicted;
+            self.p = p_pred;
+            return self.q;
+        }
+        // Measurement quaternion: one adaptive gradient step toward gravity.
+        let a_raw = self.acc_lp.apply(acc, cfg.lowpass_hz, dt);
+        let n = norm3(&a_raw);
+        if !(n > 0.1) {
+            self.q = predicted;
+            self.p = p_pred;
+            return self.q;
+        }
+        let a = [a_raw[0] / n, a_raw[1] / n, a_raw[2] / n];
+        // The printed `z = x − μ|∇f|` is read as a step of μ along −∇f: the
+        // step shrinks with the error, so z has the gravity-aligned attitude as
+        // fixed point (a normalised gradient of fixed length μ ≈ 0.4 would
+        // circle it at a few degrees).
+        let grad = gravity_gradient(&predicted, &a);
+        let mu = cfg.mu0 + cfg.beta * dt * norm3(&w);
+        let mut z = normalized(&[
+            predicted[0] - mu * grad[0],
+            predicted[1] - mu * grad[1],
+            predicted[2] - mu * grad[2],
+            predicted[3] - mu * grad[3],
+        ]);
+        if dot4(&z, &predicted) < 0.0 {
+            z = [-z[0], -z[1], -z[2], -z[3]];
+        }
+        // Kalman update with H = I: K = P̂ (P̂ + S)⁻¹.
+        let k = p_pred / (p_pred + cfg.measurement_noise);
+        self.q = normalized(&[
+            predicted[0] + k * (z[0] - predicted[0]),
+            predicted[1] + k * (z[1] - predicted[1]),
+            predicted[2] + k * (z[2] - predicted[2]),
+            predicted[3] + k * (z[3] - predicted[3]),
+        ]);
+        self.p = (1.0 - k) * p_pred;
+        self.q
+    }
+}
+
+fn dot4(a: &Quat, b: &Quat) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+}
+
+/// Angle of `q` about a unit `axis` after removing heading from both
+/// segments: the joint angle from the relative quaternion
+/// `q_rel = conj(q_proximal) ⊗ q_distal` (the printed `x^{j+1} ⊗ x^j`
+/// needs the conjugate), projected on the joint axis (swing–twist).
+pub fn joint_angle(proximal: &Quat, distal: &Quat, axis: &[f32; 3]) -> f32 {
+    let rel = mul(&conj(&without_heading(proximal)), &without_heading(distal));
+    let along = rel[1] * axis[0] + rel[2] * axis[1] + rel[3] * axis[2];
+    2.0 * atan2f(along, rel[0])
+}
+
+/// Joint angular velocity about `axis`: `R(q_rel) ω_distal − ω_proximal`,
+/// both expressed in the proximal frame, projected on the axis.
+pub fn joint_velocity(proximal: &Quat, distal: &Quat, gyro_proximal: &[f32; 3], gyro_distal: &[f32; 3], axis: &[f32; 3]) -> f32 {
+    let rel = mul(&conj(proximal), distal);
+    let w = rotate(&rel, gyro_distal);
+    (w[0] - gyro_proximal[0]) * axis[0] + (w[1] - gyro_proximal[1]) * axis[1] + (w[2] - gyro_proximal[2]) * axis[2]
+}
+
+/// Three-point backward difference `(3x_n − 4x_{n−1} + x_{n−2}) / (2 T_s)`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BackwardDifference {
+    history: [f32; 2],
+    count: u8,
+}
+
+impl BackwardDifference {
+    pub fn update(&mut self, x: f32, ts: f32) -> f32 {
+        let out = match self.count {
+            0 => 0.0,
+            1 => (x - self.history[0]) / ts,
+            _ => (3.0 * x - 4.0 * self.history[0] + self.history[1]) / (2.0 * ts),
+        };
+        self.history = [x, self.history[0]];
+        self.count = self.count.saturating_add(1).min(2);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> EstimatorConfig {
+        crate::artifact::decode(include_bytes!("../../gains/paper.gains")).unwrap().estimator
+    }
+
+    fn tilt_deg(q: &Quat) -> f32 {
+        // Angle between the sensor's z axis and earth z.
+        let z = rotate(q, &[0.0, 0.0, 1.0]);
+        libm::acosf(z[2].clamp(-1.0, 1.0)).to_degrees()
+    }
+
+    fn inclination_error_deg(est: &Quat, truth: &Quat) -> f32 {
+        let d = mul(est, &conj(truth));
+        2.0 * libm::acosf(sqrtf(d[0] * d[0] + d[3] * d[3]).min(1.0)).to_degrees()
+    }
+
+    #[test]
+    fn a_static_imu_converges_to_the_gravity_aligned_attitude() {
+        let c = cfg();
+        // Sensor tilted 30° about x: gravity seen in the sensor frame.
+        let truth = from_rotation_vector(&[30f32.to_radians(), 0.0, 0.0]);
+        let g_sensor = rotate(&conj(&truth), &[0.0, 0.0, 9.81]);
+        let mut f = ImuFilter::new();
+        // Start from a wrong attitude: initialise level, then let it converge.
+        f.update(&c, &[0.0; 3], &[0.0, 0.0, 9.81], 0.01);
+        for _ in 0..500 {
+            f.update(&c, &[0.0; 3], &g_sensor, 0.01);
+        }
+        assert!(inclination_error_deg(&f.attitude(), &truth) < 0.05, "{}", inclination_error_deg(&f.attitude(), &truth));
+    }
+
+    #[test]
+    fn a_constant_rate_rotation_integrates_the_angle() {
+        let c = cfg();
+        let mut f = ImuFilter::new();
+        f.update(&c, &[0.0; 3], &[0.0, 0.0, 9.81], 0.01);
+        // Rotate about the vertical at 1 rad/s for 1 s: gravity stays on z,
+        // the heading advances by 1 rad.
+        for _ in 0..100 {
+            f.update(&c, &[0.0, 0.0, 1.0], &[0.0, 0.0, 9.81], 0.01);
+        }
+        let psi = heading(&f.attitude());
+        assert!((psi - 1.0).abs() < 0.05, "heading {psi}");
+        assert!(tilt_deg(&f.attitude()) < 0.1);
+    }
+
+    #[test]
+    fn two_imus_on_a_hinge_give_the_hinge_angle() {
+        // Thigh level, shank rotated 40° about the joint axis y, both with some heading.
+        let heading_q = from_rotation_vector(&[0.0, 0.0, 0.7]);
+        let thigh = heading_q;
+        let shank = mul(&heading_q, &from_rotation_vector(&[0.0, 40f32.to_radians(), 0.0]));
+        let angle = joint_angle(&thigh, &shank, &[0.0, 1.0, 0.0]);
+        assert!((angle.to_degrees() - 40.0).abs() < 0.01, "{}", angle.to_degrees());
+        // Velocity: the shank turns at 2 rad/s about y relative to a still thigh.
+        let v = joint_velocity(&thigh, &shank, &[0.0; 3], &[0.0, 2.0, 0.0], &[0.0, 1.0, 0.0]);
+        assert!((v - 2.0).abs() < 1e-4, "{v}");
+    }
+
+    #[test]
+    fn noise_and_gyro_bias_stay_bounded_by_the_accelerometer() {
+        let c = cfg();
+        let mut f = ImuFilter::new();
+        let mut seed = 1u32;
+        let mut noise = || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        f.update(&c, &[0.0; 3], &[0.0, 0.0, 9.81], 0.01);
+        for _ in 0..3000 {
+            // 0.02 rad/s bias on x, noisy accelerometer.
+            let acc = [0.2 * noise(), 0.2 * noise(), 9.81 + 0.2 * noise()];
+            f.update(&c, &[0.02, 0.0, 0.0], &acc, 0.01);
+        }
+        // Gyro integration alone would have drifted 0.6 rad = 34°.
+        assert!(tilt_deg(&f.attitude()) < 1.0, "{}", tilt_deg(&f.attitude()));
+    }
+
+    #[test]
+    fn zero_or_degenerate_readings_never_give_nan() {
+        let c = cfg();
+        let mut f = ImuFilter::new();
+        for acc in [[0.0; 3], [f32::NAN; 3], [f32::INFINITY, 0.0, 0.0], [1e30, 1e30, 1e30]] {
+            let q = f.update(&c, &[f32::NAN, 0.0, 0.0], &acc, 0.01);
+            assert!(q.iter().all(|v| v.is_finite()), "{acc:?}");
+        }
+        f.update(&c, &[0.0; 3], &[0.0, 0.0, 9.81], 0.01);
+        for (gyro, acc, dt) in [
+            ([0.0; 3], [0.0; 3], 0.01),
+            ([1e9, 0.0, 0.0], [0.0, 0.0, 9.81], 0.01),
+            ([0.0; 3], [0.0, 0.0, 9.81], 0.0),
+            ([0.0; 3], [0.0, 0.0, 9.81], f32::NAN),
+        ] {
+            let q = f.update(&c, &gyro, &acc, dt);
+            assert!(q.iter().all(|v| v.is_finite()) && (norm4(&q) - 1.0).abs() < 1e-3, "{gyro:?} {acc:?} {dt}");
+        }
+        assert!(tilt_from_accelerometer(&[0.0, 0.0, -9.81]).is_some(), "upside down is a valid attitude");
+    }
+
+    #[test]
+    fn backward_difference_is_exact_on_a_parabola() {
+        let mut d = BackwardDifference::default();
+        let ts = 0.005;
+        let mut last = 0.0;
+        for n in 0..10 {
+            let t = n as f32 * ts;
+            last = d.update(3.0 * t * t, ts);
+        }
+        // d/dt 3t² = 6t at t = 9 ts; the 3-point formula is exact for parabolas.
+        assert!((last - 6.0 * 9.0 * ts).abs() < 1e-3, "{last}");
+    }
+}
