@@ -22,18 +22,20 @@ fn paper_stages(c: &mut Criterion) {
     let s = paper();
     let an = design::analyse(&s).unwrap();
     let syn = design::Synthesis::new(&s, &an).unwrap();
-    let sol = syn.regulate(Mu::Finite(1e4)).unwrap();
+    let sol = syn.regulate(Mu::Infinite).unwrap();
     let closed = syn.closed_loops(&sol.k);
     let scale = syn.balancing(&sol);
     let mut g = c.benchmark_group("paper");
     g.measurement_time(Duration::from_secs(5)).sample_size(20);
     g.bench_function("model+structure+uncertainty", |b| b.iter(|| design::analyse(black_box(&s)).unwrap()));
-    g.bench_function("recursion (mu=1e4)", |b| b.iter(|| syn.regulate(black_box(Mu::Finite(1e4))).unwrap()));
+    g.bench_function("recursion (lqr, mu=inf)", |b| b.iter(|| syn.regulate(black_box(Mu::Infinite)).unwrap()));
     g.bench_function("proof: MSS radius", |b| b.iter(|| spectral::mss_radius(black_box(&closed), &syn.chain)));
     g.bench_function("proof: coupled Lyapunov SDP", |b| b.iter(|| lmi::certify(black_box(&closed), &syn.chain, None, &scale).unwrap()));
     g.bench_function("proof: robust S-procedure SDP", |b| b.iter(|| syn.robust_certificate(black_box(&sol.k), &scale).unwrap()));
     g.bench_function("total build (mu fixed)", |b| b.iter(|| design::compile(black_box(&s)).unwrap()));
+    // The μ search of the robust regulator (Algorithm 3), as `mu = "auto"`.
     let mut auto = s.clone();
+    auto.robust.method = exo_synth::params::MethodSetting::Rlqr;
     auto.robust.mu = exo_synth::params::MuSetting::Word(exo_synth::params::MuWord::Auto);
     g.sample_size(10).measurement_time(Duration::from_secs(15));
     g.bench_function("total build (mu = auto)", |b| b.iter(|| design::compile(black_box(&auto)).unwrap()));
