@@ -173,7 +173,8 @@ pub struct GaitConfig {
     pub min_dwell_s: f32,
     /// A phase held longer than this is reported stuck [s].
     pub stuck_timeout_s: f32,
-    /// Low-pass on the ankle acceleration [Hz].
+    /// Low-pass on the detector's inputs: the ankle acceleration, and the
+    /// foot rate in the robust variant [Hz].
     pub accel_lowpass_hz: f32,
     /// Foot gyro rate that marks heel strike [rad/s].
     pub heel_strike_gyro_rad_s: f32,

@@ -14,6 +14,7 @@
 pub mod artifact;
 pub mod control;
 pub mod estimator;
+pub mod gait;
 pub mod supervisor;
 
 pub use artifact::{decode, encode, ArtifactError, Gains};
