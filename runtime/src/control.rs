@@ -114,8 +114,8 @@ pub struct ControlOutput {
 }
 
 impl Controller {
-    pub fn new(kind: ControllerKind) -> Self {
-        Self { kind, integral: 0.0, dtau_i: FilteredDerivative::default(), mode: None, last_command: 0.0 }
+    pub const fn new(kind: ControllerKind) -> Self {
+        Self { kind, integral: 0.0, dtau_i: FilteredDerivative { last: None, value: 0.0 }, mode: None, last_command: 0.0 }
     }
 
     pub fn kind(&self) -> ControllerKind {

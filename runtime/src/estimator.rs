@@ -267,6 +267,10 @@ pub struct BackwardDifference {
 }
 
 impl BackwardDifference {
+    pub const fn new() -> Self {
+        Self { history: [0.0; 2], count: 0 }
+    }
+
     pub fn update(&mut self, x: f32, ts: f32) -> f32 {
         let out = match self.count {
             0 => 0.0,

@@ -3,7 +3,9 @@
 //! `#![no_std]` and free of `alloc`: every piece of state has a fixed size.
 //! This crate owns the gain artifact format (see `schemas/artifact.md`):
 //! the gain compiler (`exo-synth`) writes it through [`artifact::encode`],
-//! the controller reads it through [`artifact::decode`].
+//! the controller reads it through [`artifact::decode`]. Every 5 ms,
+//! [`tick::step`] runs the IMU [`estimator`] (Algorithm 1), the [`gait`]
+//! detector (Algorithm 2), the cascade [`control`] and the [`supervisor`].
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_code)]
 // `!(x > 0.0)` is deliberate: it is true for NaN, so a NaN fails the check.
@@ -16,5 +18,6 @@ pub mod control;
 pub mod estimator;
 pub mod gait;
 pub mod supervisor;
+pub mod tick;
 
 pub use artifact::{decode, encode, ArtifactError, Gains};

@@ -1,0 +1,280 @@
+//! The 5 ms tick: estimator (Algorithm 1) → gait phase (Algorithm 2) →
+//! cascade control → supervisor, for both legs of a bilateral exoskeleton
+//! with one artifact. A pure function of (state, inputs) → outputs: clocks,
+//! CAN and files stay outside, so the same core runs in tests, in the
+//! simulator, on Linux and on a microcontroller.
+
+use crate::artifact::Gains;
+use crate::control::{ControlOutput, Controller, ControllerKind, Measured};
+use crate::estimator::{joint_angle, joint_velocity, BackwardDifference, ImuFilter, Quat};
+use crate::gait::{GaitDetector, GaitOutput, GaitSample, Phase};
+use crate::supervisor::{self, Decision, Source, State, Supervisor};
+
+/// Thigh, shank and foot.
+pub const IMUS: usize = 3;
+/// A bilateral exoskeleton.
+pub const LEGS: usize = 2;
+
+/// One IMU sample (sensor frame).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ImuSample {
+    pub t_us: u64,
+    /// [rad/s]
+    pub gyro: [f32; 3],
+    /// [m/s²], specific force.
+    pub acc: [f32; 3],
+}
+
+/// One F/T sample, already projected on the knee axis.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ForceTorqueSample {
+    pub t_us: u64,
+    /// Interaction torque τ_i [Nm].
+    pub tau_i: f32,
+}
+
+/// One drive sample (EPOS TPDOs and the link encoder).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DriveSample {
+    pub t_us: u64,
+    /// Motor position [rad at the motor] and velocity [rad/s at the motor].
+    pub motor_position: f32,
+    pub motor_velocity: f32,
+    /// Link angle φ_r [rad] and velocity [rad/s].
+    pub link_angle: f32,
+    pub link_velocity: f32,
+    /// EMCY, fault state or a missed heartbeat.
+    pub fault: bool,
+}
+
+/// What arrived for one leg since the last tick (`None`: nothing new).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LegInputs {
+    pub imu: [Option<ImuSample>; IMUS],
+    pub force_torque: Option<ForceTorqueSample>,
+    pub drive: Option<DriveSample>,
+}
+
+/// One tick's inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Inputs {
+    /// The tick's clock [µs].
+    pub now_us: u64,
+    pub legs: [LegInputs; LEGS],
+    /// Operator: start running, reset a latched stop.
+    pub start: bool,
+    pub reset: bool,
+}
+
+/// A fixed-size record of one leg's tick, for logs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Telemetry {
+    pub phase: Phase,
+    pub knee_angle: f32,
+    pub knee_velocity: f32,
+    pub ankle_acceleration: f32,
+    pub measured: Measured,
+    pub control: ControlOutput,
+    pub gait: GaitOutput,
+}
+
+/// One leg's outputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegOutputs {
+    /// Motor velocity command that goes to the drive [rad/s at the motor].
+    pub command: f32,
+    pub supervisor: Decision,
+    pub telemetry: Telemetry,
+}
+
+/// One leg's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Leg {
+    filters: [ImuFilter; IMUS],
+    last_imu: [Option<ImuSample>; IMUS],
+    last_ft: Option<ForceTorqueSample>,
+    last_drive: Option<DriveSample>,
+    ankle_acceleration: BackwardDifference,
+    gait: GaitDetector,
+    controller: Controller,
+    supervisor: Supervisor,
+    last_tick_us: Option<u64>,
+}
+
+impl Leg {
+    pub const fn new(kind: ControllerKind) -> Self {
+        Self {
+            filters: [ImuFilter::new(), ImuFilter::new(), ImuFilter::new()],
+            last_imu: [None; IMUS],
+            last_ft: None,
+            last_drive: None,
+            ankle_acceleration: BackwardDifference::new(),
+            gait: GaitDetector::new(),
+            controller: Controller::new(kind),
+            supervisor: Supervisor::new(),
+            last_tick_us: None,
+        }
+    }
+
+    /// Estimator: new IMU samples through their filters; knee and ankle kinematics.
+    fn estimate(&mut self, g: &Gains, inputs: &LegInputs) -> ([Quat; IMUS], f32, f32, f32) {
+        let cfg = &g.estimator;
+        for i in 0..IMUS {
+            if let Some(s) = inputs.imu[i] {
+                let dt = match self.last_imu[i] {
+                    Some(p) if s.t_us > p.t_us => (s.t_us - p.t_us) as f32 * 1e-6,
+                    _ => 1.0 / cfg.imu_rate_hz,
+                };
+                self.filters[i].update(cfg, &s.gyro, &s.acc, dt);
+                self.last_imu[i] = Some(s);
+            }
+        }
+        let q = [self.filters[0].attitude(), self.filters[1].attitude(), self.filters[2].attitude()];
+        let gyro = |i: usize| self.last_imu[i].map_or([0.0; 3], |s| s.gyro);
+        let axes = &cfg.joint_axis;
+        let knee_angle = joint_angle(&q[0], &q[1], &axes[0]);
+        let knee_velocity = joint_velocity(&q[0], &q[1], &gyro(0), &gyro(1), &axes[0]);
+        let ankle_velocity = joint_velocity(&q[1], &q[2], &gyro(1), &gyro(2), &axes[1]);
+        let ankle_acceleration = self.ankle_acceleration.update(ankle_velocity, g.ts_s);
+        (q, knee_angle, knee_velocity, ankle_acceleration)
+    }
+
+    /// One tick of this leg.
+    pub fn step(&mut self, g: &Gains, now_us: u64, inputs: &LegInputs, start: bool, reset: bool) -> LegOutputs {
+        let dt = match self.last_tick_us {
+            Some(t) if now_us > t => (now_us - t) as f32 * 1e-6,
+            _ => g.ts_s,
+        };
+        self.last_tick_us = Some(now_us);
+        if inputs.force_torque.is_some() {
+            self.last_ft = inputs.force_torque;
+        }
+        if inputs.drive.is_some() {
+            self.last_drive = inputs.drive;
+        }
+        let (_, knee_angle, knee_velocity, ankle_acceleration) = self.estimate(g, inputs);
+        let foot_rate = {
+            let gy = self.last_imu[2].map_or([0.0; 3], |s| s.gyro);
+            let a = &g.estimator.joint_axis[2];
+            gy[0] * a[0] + gy[1] * a[1] + gy[2] * a[2]
+        };
+        let gait = self.gait.update(&g.gait, &GaitSample { ankle_acceleration, foot_rate }, dt);
+        let drive = self.last_drive.unwrap_or_default();
+        let measured = Measured {
+            // τ_r = K_s (φ_w − φ_r), φ_w = φ_m / N_r (eq. 3).
+            tau_r: g.robot.ks * (drive.motor_position / g.robot.nr - drive.link_angle),
+            motor_velocity: drive.motor_velocity,
+            tau_i: self.last_ft.map_or(0.0, |f| f.tau_i),
+            dphi_r: drive.link_velocity,
+            phi_r: drive.link_angle,
+            dphi_h: knee_velocity,
+            phi_h: knee_angle,
+        };
+        // The controller runs only while its command can go out; otherwise it
+        // idles (filters warm, integral and command at zero).
+        let will_run = matches!(self.supervisor.state(), State::Running) || (self.supervisor.state() == State::Ready && start);
+        let control = if will_run {
+            self.controller.step(g, gait.phase.index(), &measured)
+        } else {
+            self.controller.idle(g, &measured);
+            ControlOutput::default()
+        };
+        let stamps = [
+            self.last_imu[0].map(|s| s.t_us),
+            self.last_imu[1].map(|s| s.t_us),
+            self.last_imu[2].map(|s| s.t_us),
+            self.last_ft.map(|s| s.t_us),
+            self.last_drive.map(|s| s.t_us),
+        ];
+        let sup_inputs =
+            supervisor::Inputs { now_us, last_sample_us: stamps, measured, gait_stuck: gait.stuck, drive_fault: drive.fault, start, reset };
+        debug_assert_eq!(stamps.len(), Source::COUNT);
+        let decision = self.supervisor.step(&g.limits, &sup_inputs, control.command);
+        if decision.state != State::Running {
+            self.controller.reset();
+        }
+        LegOutputs {
+            command: decision.command,
+            supervisor: decision,
+            telemetry: Telemetry { phase: gait.phase, knee_angle, knee_velocity, ankle_acceleration, measured, control, gait },
+        }
+    }
+}
+
+/// The whole runtime state: both legs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Runtime {
+    pub legs: [Leg; LEGS],
+}
+
+impl Runtime {
+    pub const fn new(kind: ControllerKind) -> Self {
+        Self { legs: [Leg::new(kind), Leg::new(kind)] }
+    }
+}
+
+/// One tick for both legs: `step(&mut state, &inputs) -> outputs`.
+pub fn step(state: &mut Runtime, gains: &Gains, inputs: &Inputs) -> [LegOutputs; LEGS] {
+    let [left, right] = &mut state.legs;
+    [
+        left.step(gains, inputs.now_us, &inputs.legs[0], inputs.start, inputs.reset),
+        right.step(gains, inputs.now_us, &inputs.legs[1], inputs.start, inputs.reset),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gains() -> Gains {
+        crate::artifact::decode(include_bytes!("../../gains/paper.gains")).unwrap()
+    }
+
+    fn standing(t_us: u64) -> LegInputs {
+        let imu = ImuSample { t_us, gyro: [0.0; 3], acc: [0.0, 0.0, 9.81] };
+        LegInputs {
+            imu: [Some(imu); IMUS],
+            force_torque: Some(ForceTorqueSample { t_us, tau_i: 0.0 }),
+            drive: Some(DriveSample { t_us, ..DriveSample::default() }),
+        }
+    }
+
+    #[test]
+    fn both_legs_start_run_and_stop_independently() {
+        let g = gains();
+        let mut rt = Runtime::new(ControllerKind::Markovian);
+        let mut t = 0u64;
+        let mut tick = |rt: &mut Runtime, legs: [LegInputs; LEGS], start: bool| {
+            t += 5000;
+            step(rt, &g, &Inputs { now_us: t, legs, start, reset: false })
+        };
+        let o = tick(&mut rt, [standing(5000), standing(5000)], false);
+        assert!(o.iter().all(|l| l.supervisor.state == State::Ready && l.command == 0.0));
+        let o = tick(&mut rt, [standing(10000), standing(10000)], true);
+        assert!(o.iter().all(|l| l.supervisor.state == State::Running), "{:?}", o.map(|l| l.supervisor));
+        // The right F/T stops arriving: only the right leg stops, within the stale limit.
+        let mut last = o;
+        for k in 0..10 {
+            let now = 15000 + k * 5000;
+            let mut right = standing(now);
+            right.force_torque = None;
+            last = tick(&mut rt, [standing(now), right], false);
+        }
+        assert_eq!(last[0].supervisor.state, State::Running);
+        assert_eq!(last[1].supervisor.state, State::SafeStop);
+        assert_eq!(last[1].command, 0.0);
+        assert_eq!(last[1].supervisor.latched, Some(supervisor::Reason::Stale(Source::ForceTorque)));
+    }
+
+    #[test]
+    fn a_standing_subject_gives_zero_knee_angle_and_the_spring_torque_from_encoders() {
+        let g = gains();
+        let mut leg = Leg::new(ControllerKind::Markovian);
+        let mut inputs = standing(5000);
+        // Motor 0.15 rad ahead of N_r × link: spring deflection 0.001 rad → 0.105 Nm.
+        inputs.drive = Some(DriveSample { t_us: 5000, motor_position: 0.15, link_angle: 0.0, ..DriveSample::default() });
+        let o = leg.step(&g, 5000, &inputs, false, false);
+        assert!(o.telemetry.knee_angle.abs() < 1e-4);
+        assert!((o.telemetry.measured.tau_r - 0.105).abs() < 1e-4, "{}", o.telemetry.measured.tau_r);
+    }
+}
