@@ -4,7 +4,7 @@
 //! proof (or "different" for `diff`), 2 bad input, unreadable files or usage.
 
 use clap::{Parser, Subcommand};
-use exo_synth::{artifact, design, params::Subject, report};
+use exo_synth::{artifact, design, params::Subject, replay, report};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -18,7 +18,7 @@ Markov jump linear model of the human + exoskeleton knee (R-LQR, Algorithm 3 of 
 proves them (mean-square stability, coupled Lyapunov and robust S-procedure LMIs, the f32 gains \
 the runtime uses, the true models at the uncertainty range vertices) and writes a versioned \
 binary artifact. Nothing is written when a proof fails.",
-    after_help = "Examples:\n  exo-synth build gains/paper.toml          # writes gains/paper.gains\n  exo-synth check gains/paper.toml -v       # proofs and structure only, nothing written\n  exo-synth inspect gains/paper.gains       # per-mode gain table\n  exo-synth diff gains/paper.toml gains/paper.gains   # rebuild and compare\n  exo-synth schema > schemas/subject.schema.json"
+    after_help = "Examples:\n  exo-synth build gains/paper.toml          # writes gains/paper.gains\n  exo-synth check gains/paper.toml -v       # proofs and structure only, nothing written\n  exo-synth inspect gains/paper.gains       # per-mode gain table\n  exo-synth diff gains/paper.toml gains/paper.gains   # rebuild and compare\n  exo-synth schema > schemas/subject.schema.json\n  exo-synth replay trial.csv --artifact gains/paper.gains -o out.csv\n  exo-synth calibrate-gait walk.csv --artifact gains/paper.gains"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -68,6 +68,30 @@ enum Command {
     },
     /// Print the JSON Schema of the parameter file.
     Schema,
+    /// Run the runtime's estimator and gait detector over a recorded trial.
+    ///
+    /// TRIAL.csv columns: `t_s`, then for `<p>` in thigh, shank, foot:
+    /// `<p>_gyr_x,<p>_gyr_y,<p>_gyr_z` [rad/s] and `<p>_acc_x,<p>_acc_y,<p>_acc_z`
+    /// [m/s²]. Writes per sample: t_s, knee angle and velocity, ankle angular
+    /// acceleration, gait phase. Joint axes and filter settings come from the artifact.
+    Replay {
+        trial: PathBuf,
+        /// Artifact whose estimator and gait settings to use.
+        #[arg(long)]
+        artifact: PathBuf,
+        /// Output CSV (default: standard output).
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+    },
+    /// Propose gait-detector thresholds (R1, R2, foot-rate events, dwell,
+    /// timeout) from a walking trial, printed as a `[gait]` TOML section.
+    CalibrateGait {
+        /// Walking trial, same columns as `replay`.
+        trial: PathBuf,
+        /// Artifact whose estimator settings and joint axes to use.
+        #[arg(long)]
+        artifact: PathBuf,
+    },
 }
 
 /// A failure with its exit code.
@@ -178,6 +202,26 @@ fn run(cli: Cli) -> Result<u8, Failure> {
                 }
                 Ok(1)
             }
+        }
+        Command::Replay { trial, artifact: path, out } => {
+            let (g, _) = read_artifact(&path)?;
+            let rows = replay::read_trial(&trial).map_err(input_error)?;
+            let csv = replay::to_csv(&g, &replay::replay(&g, &g.gait, &rows));
+            match out {
+                Some(o) => {
+                    std::fs::write(&o, csv).map_err(|e| input_error(format!("{}: cannot write: {e}", o.display())))?;
+                    eprintln!("wrote {} ({} samples)", o.display(), rows.len());
+                }
+                None => print!("{csv}"),
+            }
+            Ok(0)
+        }
+        Command::CalibrateGait { trial, artifact: path } => {
+            let (g, _) = read_artifact(&path)?;
+            let rows = replay::read_trial(&trial).map_err(input_error)?;
+            let c = replay::calibrate(&g, &rows).map_err(|e| input_error(format!("{}: {e}", trial.display())))?;
+            print!("{}", replay::calibration_toml(&c));
+            Ok(0)
         }
         Command::Schema => {
             println!("{}", exo_synth::schema_json());

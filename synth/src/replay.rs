@@ -1,0 +1,242 @@
+//! Replay of recorded trials through the runtime's estimator (Algorithm 1)
+//! and gait detector (Algorithm 2), and calibration of the detector's
+//! thresholds from a walking trial.
+//!
+//! Input CSV: `t_s`, then for each IMU `<p>` in `thigh`, `shank`, `foot`:
+//! `<p>_gyr_x,<p>_gyr_y,<p>_gyr_z` [rad/s] and `<p>_acc_x,<p>_acc_y,<p>_acc_z`
+//! [m/s²]; other columns are ignored.
+
+use exo_runtime::artifact::{Gains, GaitConfig};
+use exo_runtime::estimator::{joint_angle, joint_velocity, BackwardDifference, ImuFilter};
+use exo_runtime::gait::{GaitDetector, GaitSample, Phase};
+use std::fmt::Write as _;
+use std::path::Path;
+
+const SEGMENTS: [&str; 3] = ["thigh", "shank", "foot"];
+
+/// One row of a trial.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    pub t_s: f64,
+    pub gyro: [[f32; 3]; 3],
+    pub acc: [[f32; 3]; 3],
+}
+
+/// Parse a trial; errors name the file, the row (1-based, header = 1) and the column.
+pub fn read_trial(path: &Path) -> Result<Vec<Row>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    parse_trial(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+pub fn parse_trial(text: &str) -> Result<Vec<Row>, String> {
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().ok_or("empty file: no header row")?.split(',').map(str::trim).collect();
+    let col = |name: &str| {
+        header.iter().position(|h| *h == name).ok_or_else(|| format!("missing column `{name}` (columns: {})", header.join(",")))
+    };
+    let t = col("t_s")?;
+    let mut idx = [[0usize; 6]; 3];
+    for (s, seg) in SEGMENTS.iter().enumerate() {
+        for (k, name) in ["gyr_x", "gyr_y", "gyr_z", "acc_x", "acc_y", "acc_z"].iter().enumerate() {
+            idx[s][k] = col(&format!("{seg}_{name}"))?;
+        }
+    }
+    let mut rows = Vec::new();
+    let mut last_t = f64::NEG_INFINITY;
+    for (i, line) in lines.enumerate() {
+        let row_no = i + 2;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        let get = |c: usize| -> Result<f64, String> {
+            let cell = cells.get(c).ok_or_else(|| format!("row {row_no}: missing column `{}`", header[c]))?;
+            let v: f64 = cell.parse().map_err(|_| format!("row {row_no}, column `{}`: not a number: `{cell}`", header[c]))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(format!("row {row_no}, column `{}`: not finite ({cell})", header[c]))
+            }
+        };
+        let t_s = get(t)?;
+        if t_s <= last_t {
+            return Err(format!("row {row_no}: time {t_s} s does not increase (previous {last_t} s)"));
+        }
+        last_t = t_s;
+        let mut r = Row { t_s, gyro: [[0.0; 3]; 3], acc: [[0.0; 3]; 3] };
+        for s in 0..3 {
+            for k in 0..3 {
+                r.gyro[s][k] = get(idx[s][k])? as f32;
+                r.acc[s][k] = get(idx[s][k + 3])? as f32;
+            }
+        }
+        rows.push(r);
+    }
+    if rows.len() < 3 {
+        return Err(format!("only {} data rows; at least 3 are needed", rows.len()));
+    }
+    Ok(rows)
+}
+
+/// One replayed sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Replayed {
+    pub t_s: f64,
+    pub knee_angle: f32,
+    pub knee_velocity: f32,
+    pub ankle_acceleration: f32,
+    /// Foot sagittal rate (the robust detector's input) [rad/s].
+    pub foot_rate: f32,
+    pub phase: Phase,
+}
+
+/// Run the estimator and the gait detector with the artifact's settings (or `gait` instead).
+pub fn replay(g: &Gains, gait: &GaitConfig, rows: &[Row]) -> Vec<Replayed> {
+    let cfg = &g.estimator;
+    let axes = &cfg.joint_axis;
+    let mut filters = [ImuFilter::new(); 3];
+    let mut ankle = BackwardDifference::new();
+    let mut detector = GaitDetector::new();
+    let mut out = Vec::with_capacity(rows.len());
+    for (i, r) in rows.iter().enumerate() {
+        let dt = if i == 0 { 1.0 / cfg.imu_rate_hz } else { (r.t_s - rows[i - 1].t_s) as f32 };
+        let q: Vec<_> = (0..3).map(|s| filters[s].update(cfg, &r.gyro[s], &r.acc[s], dt)).collect();
+        let knee_angle = joint_angle(&q[0], &q[1], &axes[0]);
+        let knee_velocity = joint_velocity(&q[0], &q[1], &r.gyro[0], &r.gyro[1], &axes[0]);
+        let ankle_velocity = joint_velocity(&q[1], &q[2], &r.gyro[1], &r.gyro[2], &axes[1]);
+        let ankle_acceleration = ankle.update(ankle_velocity, dt);
+        let foot_rate = r.gyro[2][0] * axes[2][0] + r.gyro[2][1] * axes[2][1] + r.gyro[2][2] * axes[2][2];
+        let phase = detector.update(gait, &GaitSample { ankle_acceleration, foot_rate }, dt).phase;
+        out.push(Replayed { t_s: r.t_s, knee_angle, knee_velocity, ankle_acceleration, foot_rate, phase });
+    }
+    out
+}
+
+pub fn phase_name(g: &Gains, p: Phase) -> &str {
+    g.modes.get(p.index()).map_or("?", |m| m.name.as_str())
+}
+
+/// The replay as CSV.
+pub fn to_csv(g: &Gains, samples: &[Replayed]) -> String {
+    let mut s = String::from("t_s,knee_angle_rad,knee_velocity_rad_s,ankle_acceleration_rad_s2,phase\n");
+    for r in samples {
+        let _ =
+            writeln!(s, "{:.6},{:.6},{:.6},{:.4},{}", r.t_s, r.knee_angle, r.knee_velocity, r.ankle_acceleration, phase_name(g, r.phase));
+    }
+    s
+}
+
+fn percentile(values: &mut [f32], p: f32) -> f32 {
+    values.sort_by(f32::total_cmp);
+    if values.is_empty() {
+        return 0.0;
+    }
+    let i = ((values.len() - 1) as f32 * p).round() as usize;
+    values[i]
+}
+
+/// Proposed detector settings from a walking trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibration {
+    pub gait: GaitConfig,
+    pub strides: usize,
+    pub stride_s: f32,
+    pub swing_peak_rad_s: f32,
+}
+
+/// Propose thresholds from a walking trial:
+/// - toe off at 30 % of the median swing peak of the foot rate (robust to
+///   slow and fast walking, above stance noise),
+/// - heel strike at the zero crossing,
+/// - R1 at the 90th percentile of |ankle acceleration| over the trial and
+///   R2 = 0.4 R1 (Algorithm 2 needs R2 < R1),
+/// - stuck timeout at three median strides, min dwell at 4 % of a stride.
+pub fn calibrate(g: &Gains, rows: &[Row]) -> Result<Calibration, String> {
+    let replayed = replay(g, &g.gait, rows);
+    let rates: Vec<f32> = replayed.iter().map(|r| r.foot_rate).collect();
+    // Swing peaks: minima of the foot rate below −1 rad/s, one per swing.
+    let mut peaks = Vec::new();
+    let mut in_swing = false;
+    let mut peak = 0.0f32;
+    let mut starts = Vec::new();
+    for (i, &w) in rates.iter().enumerate() {
+        if !in_swing && w < -1.0 {
+            in_swing = true;
+            peak = w;
+            starts.push(replayed[i].t_s as f32);
+        } else if in_swing {
+            peak = peak.min(w);
+            if w > -0.2 {
+                in_swing = false;
+                peaks.push(-peak);
+            }
+        }
+    }
+    if peaks.len() < 3 {
+        return Err(format!("found {} swings (foot rate below −1 rad/s along the foot's joint axis); need at least 3 strides of walking — check the foot axis in the artifact", peaks.len()));
+    }
+    let swing_peak = percentile(&mut peaks.clone(), 0.5);
+    let mut strides: Vec<f32> = starts.windows(2).map(|w| w[1] - w[0]).collect();
+    let stride_s = percentile(&mut strides, 0.5);
+    let mut acc: Vec<f32> = replayed.iter().map(|r| r.ankle_acceleration.abs()).collect();
+    let r1 = percentile(&mut acc, 0.9).max(0.1);
+    let mut gait = g.gait;
+    gait.toe_off_gyro_rad_s = 0.3 * swing_peak;
+    gait.heel_strike_gyro_rad_s = 0.0;
+    gait.r1 = r1;
+    gait.r2 = 0.4 * r1;
+    gait.stuck_timeout_s = 3.0 * stride_s;
+    gait.min_dwell_s = 0.04 * stride_s;
+    Ok(Calibration { gait, strides: peaks.len(), stride_s, swing_peak_rad_s: swing_peak })
+}
+
+/// The calibration as a `[gait]` section to paste into the subject file.
+pub fn calibration_toml(c: &Calibration) -> String {
+    let g = &c.gait;
+    let variant = match g.variant {
+        exo_runtime::artifact::GaitVariant::Paper => "paper",
+        exo_runtime::artifact::GaitVariant::Robust => "robust",
+    };
+    format!(
+        "# proposed by exo-synth calibrate-gait from {} strides (median stride {:.3} s, swing peak {:.2} rad/s)\n[gait]\nvariant = \"{variant}\"\nr1 = {:.3}\nr2 = {:.3}\nmin_dwell_s = {:.3}\nstuck_timeout_s = {:.3}\naccel_lowpass_hz = {:.1}\nheel_strike_gyro_rad_s = {:.2}\ntoe_off_gyro_rad_s = {:.2}\n",
+        c.strides, c.stride_s, c.swing_peak_rad_s, g.r1, g.r2, g.min_dwell_s, g.stuck_timeout_s, g.accel_lowpass_hz, g.heel_strike_gyro_rad_s, g.toe_off_gyro_rad_s
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEADER: &str = "t_s,thigh_gyr_x,thigh_gyr_y,thigh_gyr_z,thigh_acc_x,thigh_acc_y,thigh_acc_z,shank_gyr_x,shank_gyr_y,shank_gyr_z,shank_acc_x,shank_acc_y,shank_acc_z,foot_gyr_x,foot_gyr_y,foot_gyr_z,foot_acc_x,foot_acc_y,foot_acc_z";
+
+    fn row(t: f64) -> String {
+        format!("{t},0,0,0,0,0,9.81,0,0,0,0,0,9.81,0,0,0,0,0,9.81")
+    }
+
+    #[test]
+    fn bad_rows_are_named() {
+        let missing = "t_s,thigh_gyr_x\n0,0\n";
+        assert!(parse_trial(missing).unwrap_err().contains("missing column `thigh_gyr_y`"));
+        let text = format!("{HEADER}\n{}\n{}\n{}\n", row(0.0), row(0.01).replace(",9.81,0,0,0,0,0,9.81", ",nan,0,0,0,0,0,9.81"), row(0.02));
+        let e = parse_trial(&text).unwrap_err();
+        assert!(e.contains("row 3") && e.contains("thigh_acc_z") && e.contains("not finite"), "{e}");
+        let text = format!("{HEADER}\n{}\n{}\n{}\n", row(0.0), row(0.01), row(0.005));
+        let e = parse_trial(&text).unwrap_err();
+        assert!(e.contains("row 4") && e.contains("does not increase"), "{e}");
+        let text = format!("{HEADER}\n{}\n0.01,1,2\n{}\n", row(0.0), row(0.02));
+        assert!(parse_trial(&text).unwrap_err().contains("row 3: missing column"));
+    }
+
+    #[test]
+    fn a_standing_trial_replays_to_a_straight_knee() {
+        let g = exo_runtime::decode(include_bytes!("../../gains/paper.gains")).unwrap();
+        let text = format!("{HEADER}\n{}\n", (0..100).map(|k| row(k as f64 * 0.01)).collect::<Vec<_>>().join("\n"));
+        let rows = parse_trial(&text).unwrap();
+        let out = replay(&g, &g.gait, &rows);
+        assert_eq!(out.len(), 100);
+        assert!(out.iter().all(|r| r.knee_angle.abs() < 1e-4 && r.ankle_acceleration.abs() < 1e-3));
+        let csv = to_csv(&g, &out);
+        assert!(csv.starts_with("t_s,knee_angle_rad") && csv.lines().count() == 101);
+        assert!(calibrate(&g, &rows).is_err(), "standing still is not a walking trial");
+    }
+}
