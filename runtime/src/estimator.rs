@@ -8,6 +8,10 @@
 //! covariance stays a multiple of the identity, so the filter carries a
 //! scalar `p` — the same numbers as the 4×4 algebra at a fraction of the work.
 //!
+//! Added to the printed algorithm: a gyro bias learnt while the IMU rests
+//! (slow rotation and 1 g for half a second), which the BROAD recordings show
+//! is needed (gyro integration alone drifts 8–16° over two minutes).
+//!
 //! Conventions: quaternions `[w, x, y, z]` rotate sensor-frame vectors into an
 //! earth frame with z up (`v_E = q v_S q*`); the accelerometer measures the
 //! specific force (+9.81 m/s² on the up axis at rest).
@@ -140,7 +144,19 @@ pub struct ImuFilter {
     initialised: bool,
     gyro_lp: LowPass3,
     acc_lp: LowPass3,
+    /// Gyro bias estimate [rad/s], learnt while the IMU rests.
+    bias: [f32; 3],
+    /// Time the IMU has been at rest [s].
+    rest_s: f32,
 }
+
+/// Rest detection for the bias estimate: rotation below this rate [rad/s]…
+const REST_GYRO_RAD_S: f32 = 0.1;
+/// …and specific force within this of 1 g [m/s²]…
+const REST_ACC_M_S2: f32 = 0.3;
+/// …held this long [s]; the bias then follows the raw gyro with this time constant [s].
+const REST_HOLD_S: f32 = 0.5;
+const BIAS_TIME_CONSTANT_S: f32 = 2.0;
 
 impl Default for ImuFilter {
     fn default() -> Self {
@@ -156,12 +172,19 @@ impl ImuFilter {
             initialised: false,
             gyro_lp: LowPass3 { y: [0.0; 3], primed: false },
             acc_lp: LowPass3 { y: [0.0; 3], primed: false },
+            bias: [0.0; 3],
+            rest_s: 0.0,
         }
     }
 
     /// The current attitude (sensor → earth).
     pub fn attitude(&self) -> Quat {
         self.q
+    }
+
+    /// The gyro bias learnt at rest [rad/s].
+    pub fn bias(&self) -> [f32; 3] {
+        self.bias
     }
 
     pub fn is_initialised(&self) -> bool {
@@ -191,8 +214,21 @@ impl ImuFilter {
             }
             return self.q;
         }
+        // Gyro bias: learnt while the IMU rests (slow rotation, 1 g), removed always.
+        if gyro_ok && acc_ok {
+            let raw = [gyro[0] - self.bias[0], gyro[1] - self.bias[1], gyro[2] - self.bias[2]];
+            let at_rest = norm3(&raw) < REST_GYRO_RAD_S && (norm3(acc) - 9.81).abs() < REST_ACC_M_S2;
+            self.rest_s = if at_rest { self.rest_s + dt } else { 0.0 };
+            if self.rest_s >= REST_HOLD_S {
+                let k = dt / BIAS_TIME_CONSTANT_S;
+                for i in 0..3 {
+                    self.bias[i] += k * (gyro[i] - self.bias[i]);
+                }
+            }
+        }
+        let unbiased = [gyro[0] - self.bias[0], gyro[1] - self.bias[1], gyro[2] - self.bias[2]];
         // Prediction: exact rotation by ω dt, covariance plus process noise.
-        let w = if gyro_ok { self.gyro_lp.apply(gyro, cfg.lowpass_hz, dt) } else { [0.0; 3] };
+        let w = if gyro_ok { self.gyro_lp.apply(&unbiased, cfg.lowpass_hz, dt) } else { [0.0; 3] };
         let predicted = normalized(&mul(&self.q, &from_rotation_vector(&[w[0] * dt, w[1] * dt, w[2] * dt])));
         let p_pred = self.p + cfg.process_noise;
         if !acc_ok {
@@ -362,6 +398,22 @@ mod tests {
         }
         // Gyro integration alone would have drifted 0.6 rad = 34°.
         assert!(tilt_deg(&f.attitude()) < 1.0, "{}", tilt_deg(&f.attitude()));
+    }
+
+    #[test]
+    fn the_gyro_bias_is_learnt_at_rest_and_not_in_motion() {
+        let c = cfg();
+        let mut f = ImuFilter::new();
+        for _ in 0..1000 {
+            f.update(&c, &[0.01, -0.02, 0.005], &[0.0, 0.0, 9.81], 0.01);
+        }
+        let b = f.bias();
+        assert!((b[0] - 0.01).abs() < 1e-3 && (b[1] + 0.02).abs() < 1e-3 && (b[2] - 0.005).abs() < 1e-3, "{b:?}");
+        // Turning at 1 rad/s is not rest: the bias stays.
+        for _ in 0..300 {
+            f.update(&c, &[0.0, 0.0, 1.0], &[0.0, 0.0, 9.81], 0.01);
+        }
+        assert!((f.bias()[2] - 0.005).abs() < 1e-4);
     }
 
     #[test]

@@ -101,9 +101,10 @@ fn inclination_rmse_on_the_broad_trials() {
     };
     // Gyro integration alone: no measurement quaternion (μ = 0).
     let gyro_only = EstimatorConfig { mu0: 0.0, beta: 0.0, lowpass_hz: 0.0, ..paper_estimator() };
-    // Regression bounds on the measured figures (0.62°, 8.8°, 0.94°); the
-    // issue's bar (≤ 0.84° on every trial) is not met on the fast trial.
-    let bounds = [0.7, 10.0, 1.05];
+    // Regression bounds on the measured figures (0.48°, 8.8°, 0.71°); the
+    // issue's bar (≤ 0.84° on every trial) is met on two trials, not on the
+    // fast combined one.
+    let bounds = [0.6, 10.0, 0.84];
     for (trial, bound) in TRIALS.iter().zip(bounds) {
         let path = dir.join(format!("{trial}.csv"));
         let (paper, best, gyro) = (rmse(&paper_estimator(), &path), rmse(&tuned(), &path), rmse(&gyro_only, &path));
