@@ -4,7 +4,8 @@
 //! inequalities `P_a ≻ 0`, `P_a − A_aᵀ Ψ_a A_a ≻ 0`, `Ψ_a = Σ_b p_ab P_b`.
 //!
 //! Robust version over `A_a + H_a Δ E_a`, ‖Δ‖ ≤ 1, by the S-procedure
-//! (Petersen's lemma), linear in `(P_a, τ_a)`:
+//! (Petersen's lemma), linear in `(P_a, τ_a)` (solved in the equivalent
+//! Schur-complement form of [`block`]):
 //!
 //! ```text
 //! [ P_a − τ_a E_aᵀE_a   A_aᵀΨ_a    0       ]
@@ -161,6 +162,11 @@ impl Sdp {
             .tol_gap_abs(1e-7)
             .tol_gap_rel(1e-7)
             .tol_feas(1e-7)
+            // The blocks are dense and already balanced (see `Balance`):
+            // clarabel's chordal analysis and equilibration only cost time
+            // here (measured: robust SDP 45 → 33 ms, same margins).
+            .chordal_decomposition_enable(false)
+            .equilibrate_enable(false)
             .build()
             .map_err(|e| Error::Solver(format!("{e:?}")))?;
         let t0 = std::time::Instant::now();
@@ -247,7 +253,40 @@ fn balance(closed: &[Mat], unc: Option<&[ClosedLoopUncertainty]>, b: &Balance) -
 }
 
 /// The certificate block of mode `a` for given `P_b` and `τ_a`.
+///
+/// The robust block is the Schur complement of DESIGN.md's 3×3-block LMI
+/// with respect to its middle block Ψ_a (which is positive definite whenever
+/// every P_b is):
+///
+/// ```text
+/// [ P_a − τ_a E_aᵀE_a − A_aᵀΨ_aA_a    −A_aᵀΨ_aH_a       ]  ≻ 0
+/// [ −H_aᵀΨ_aA_a                        τ_a I − H_aᵀΨ_aH_a ]
+/// ```
+///
+/// still linear in (P, τ), and (n + l)² instead of (2n + l)²: the SDP is
+/// faster (robust SDP of the paper's subject: 82 ms → 45 ms).
 fn block(a_cl: &Mat, psi: &Mat, p_a: &Mat, unc: Option<(&ClosedLoopUncertainty, f64)>) -> Mat {
+    match unc {
+        None => (p_a - &a_cl.t().matmul(psi).matmul(a_cl)).symmetrized(),
+        Some((u, tau)) => {
+            let n = p_a.rows();
+            let l = u.h.cols();
+            let psi_a = psi.matmul(a_cl);
+            let psi_h = psi.matmul(&u.h);
+            let mut m = Mat::zeros(n + l, n + l);
+            m.set_block(0, 0, &(&(p_a - &u.e.t().matmul(&u.e).scale(tau)) - &a_cl.t().matmul(&psi_a)));
+            let cross = a_cl.t().matmul(&psi_h).scale(-1.0);
+            m.set_block(0, n, &cross);
+            m.set_block(n, 0, &cross.t());
+            m.set_block(n, n, &(&Mat::identity(l).scale(tau) - &u.h.t().matmul(&psi_h)));
+            m.symmetrized()
+        }
+    }
+}
+
+/// DESIGN.md's 3×3-block form of the robust LMI, in which the uncertainty
+/// scale enters linearly (used by [`certified_scale`]).
+fn block3(a_cl: &Mat, psi: &Mat, p_a: &Mat, unc: Option<(&ClosedLoopUncertainty, f64)>) -> Mat {
     match unc {
         None => (p_a - &a_cl.t().matmul(psi).matmul(a_cl)).symmetrized(),
         Some((u, tau)) => {
@@ -301,7 +340,7 @@ pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]
     // matrix at a time (the blocks have no constant term).
     for a in 0..modes {
         let zero_p = vec![Mat::zeros(n, n); modes];
-        let dim = if robust { 2 * n + u_bal.unwrap()[a].h.cols() } else { n };
+        let dim = if robust { n + u_bal.unwrap()[a].h.cols() } else { n };
         let eval = |ps: &[Mat], tau: f64| {
             let psi = psi_of(ps, chain, a);
             block(&a_bal[a], &psi, &ps[a], u_bal.map(|u| (&u[a], tau)))
@@ -408,8 +447,8 @@ pub fn certified_scale(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: &[C
         let psi = psi_of(&p_bal, chain, a);
         let tau = cert.tau.get(a).copied().unwrap_or(0.0);
         let zero_h = ClosedLoopUncertainty { h: u_bal[a].h.scale(0.0), e: u_bal[a].e.clone() };
-        let m0 = block(&a_bal[a], &psi, &p_bal[a], Some((&zero_h, tau)));
-        let m1 = block(&a_bal[a], &psi, &p_bal[a], Some((&u_bal[a], tau)));
+        let m0 = block3(&a_bal[a], &psi, &p_bal[a], Some((&zero_h, tau)));
+        let m1 = block3(&a_bal[a], &psi, &p_bal[a], Some((&u_bal[a], tau)));
         let nmat = &m1 - &m0;
         let Some(chol) = crate::dense::Cholesky::new(&m0) else {
             return 0.0;
