@@ -13,7 +13,8 @@
 //! [ 0                   H_aᵀΨ_a    τ_a I   ]
 //! ```
 //!
-//! The SDP maximises a common strictness `t` of all blocks with `P_a ⪯ I`. Its answer
+//! The SDP maximises a common strictness `t` of all blocks with
+//! `Σ_a trace P_a` fixed. Its answer
 //! is not trusted: the returned `P_a, τ_a` are checked independently by a
 //! dense eigen-decomposition in f64, and only that check certifies.
 
@@ -134,6 +135,16 @@ impl Sdp {
             }
         }
         self.cones.push(SupportedConeT::PSDTriangleConeT(dim));
+    }
+
+    /// Add the linear equality `Σ coef_v x_v = rhs`.
+    fn add_equality(&mut self, terms: &[(usize, f64)], rhs: f64) {
+        let row = self.b.len();
+        self.b.push(rhs);
+        for &(var, coef) in terms {
+            self.triplets.push((row, var, coef));
+        }
+        self.cones.push(SupportedConeT::ZeroConeT(1));
     }
 
     fn solve(&self, q: &[f64]) -> Result<(Vec<f64>, String), Error> {
@@ -364,17 +375,12 @@ pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]
         terms.push((t_var, Mat::identity(dim).scale(-1.0)));
         sdp.add_psd(&Mat::zeros(dim, dim), &terms);
     }
-    // P_a ⪯ I bounds the problem; P_a ⪰ tI is implied by the blocks above
-    // (their top-left block is P_a minus a positive semidefinite term).
-    for a in 0..modes {
-        let mut upper = Vec::new();
-        for j in 0..n {
-            for i in 0..=j {
-                upper.push((p_var(a, i, j), sym_basis(n, i, j).scale(-1.0)));
-            }
-        }
-        sdp.add_psd(&Mat::identity(n), &upper);
-    }
+    // Σ_a trace P_a = modes · n bounds the problem (in the balanced
+    // coordinates the expected certificate is near the identity); P_a ≻ 0 is
+    // implied by the blocks above (their top-left block is P_a minus a
+    // positive semidefinite term).
+    let trace_terms: Vec<(usize, f64)> = (0..modes).flat_map(|a| (0..n).map(move |i| (p_var(a, i, i), 1.0))).collect();
+    sdp.add_equality(&trace_terms, (modes * n) as f64);
     let mut q = vec![0.0; nvars];
     q[t_var] = -1.0;
     let (x, status) = sdp.solve(&q)?;
