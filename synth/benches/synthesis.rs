@@ -8,7 +8,7 @@
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use exo_synth::dense::Mat;
 use exo_synth::params::Subject;
-use exo_synth::rlqr::{self, ModeSystem, Mu};
+use exo_synth::rlqr::{self, Mu};
 use exo_synth::{design, lmi, spectral};
 use std::hint::black_box;
 use std::path::Path;
@@ -42,44 +42,15 @@ fn paper_stages(c: &mut Criterion) {
     g.finish();
 }
 
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
-
-/// Random jump system, spectral radius near 1, one input.
-fn random(modes: usize, n: usize) -> (Vec<ModeSystem>, Mat, Mat, Mat) {
-    let mut rng = Lcg(42 + (modes * 100 + n) as u64);
-    let systems = (0..modes)
-        .map(|_| {
-            let noise: Vec<f64> = (0..n * n).map(|_| rng.next()).collect();
-            let f = Mat::from_fn(n, n, |i, j| (if i == j { 0.8 } else { 0.0 }) + 0.5 * noise[i * n + j] / (n as f64).sqrt());
-            let b = Mat::from_fn(n, 1, |i, _| 1.0 / (1.0 + i as f64));
-            ModeSystem { f, b, uncertainty: None }
-        })
-        .collect();
-    let chain = Mat::from_fn(modes, modes, |i, j| {
-        if modes == 1 {
-            1.0
-        } else if i == j {
-            0.9
-        } else {
-            0.1 / (modes - 1) as f64
-        }
-    });
-    (systems, chain, Mat::identity(n), Mat::identity(1))
-}
-
 fn scaling(c: &mut Criterion) {
     let mut g = c.benchmark_group("scaling");
     g.sample_size(10).measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_millis(500));
-    let mut cases: Vec<(usize, usize)> = [1, 2, 4, 8, 16, 32].iter().map(|&m| (m, 6)).collect();
-    cases.extend([8, 12, 16, 24, 32].iter().map(|&n| (5, n)));
+    let mut cases: Vec<(usize, usize)> = [1, 2, 4, 8, 16].iter().map(|&m| (m, 6)).collect();
+    // Beyond these the SDP takes seconds: `cargo run --release -p exo-synth --example scaling`.
+    cases.extend([8, 12].iter().map(|&n| (5, n)));
     for (modes, n) in cases {
-        let (sys, chain, q, r) = random(modes, n);
+        let (sys, chain) = exo_synth::random::jump_system(modes, n);
+        let (q, r) = (Mat::identity(n), Mat::identity(1));
         let pb = rlqr::Problem {
             modes: &sys,
             chain: &chain,

@@ -6,42 +6,9 @@
 //! `cargo run --release -p exo-synth --example scaling [-- MAX_STATES]`
 
 use exo_synth::dense::Mat;
-use exo_synth::rlqr::{self, ModeSystem, Mu};
+use exo_synth::rlqr::{self, Mu};
 use exo_synth::{lmi, spectral};
 use std::time::Instant;
-
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
-
-fn random(modes: usize, n: usize) -> (Vec<ModeSystem>, Mat) {
-    let mut rng = Lcg(42 + (modes * 100 + n) as u64);
-    let systems = (0..modes)
-        .map(|_| {
-            let noise: Vec<f64> = (0..n * n).map(|_| rng.next()).collect();
-            let raw = Mat::from_fn(n, n, |i, j| noise[i * n + j]);
-            // Each mode slightly unstable alone (spectral radius 1.02).
-            let f = raw.scale(1.02 / spectral::spectral_radius(&raw));
-            let bn: Vec<f64> = (0..n).map(|_| rng.next()).collect();
-            let b = Mat::from_fn(n, 1, |i, _| bn[i]);
-            ModeSystem { f, b, uncertainty: None }
-        })
-        .collect();
-    let chain = Mat::from_fn(modes, modes, |i, j| {
-        if modes == 1 {
-            1.0
-        } else if i == j {
-            0.9
-        } else {
-            0.1 / (modes - 1) as f64
-        }
-    });
-    (systems, chain)
-}
 
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
@@ -54,7 +21,7 @@ fn main() {
     println!("| modes | states | iterations | recursion [ms] | MSS radius [ms] | Lyapunov SDP [ms] | certified |");
     println!("|---|---|---|---|---|---|---|");
     for (modes, n) in cases {
-        let (sys, chain) = random(modes, n);
+        let (sys, chain) = exo_synth::random::jump_system(modes, n);
         let (q, r) = (Mat::identity(n), Mat::identity(1));
         let pb = rlqr::Problem {
             modes: &sys,

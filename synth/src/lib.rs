@@ -17,6 +17,7 @@ pub mod design;
 pub mod lmi;
 pub mod model;
 pub mod params;
+pub mod random;
 pub mod replay;
 pub mod report;
 pub mod rlqr;
