@@ -4,4 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
+if [ ! -d ../shared/data ]; then
+  echo "test: ../shared/data is absent: the tests on real recordings (BROAD IMU trials, gaitmap gait events) skip" >&2
+fi
 cargo test --workspace --release "$@"
