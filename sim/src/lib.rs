@@ -1,5 +1,8 @@
 //! exo-sim: the simulated world the controller is judged in.
 //!
-//! Not yet built: the plant physics, human motion, sensors and experiments
-//! are the subject of the simulated-world issue. The crate exists so the
-//! workspace has its final shape (sim depends on the runtime, never back).
+//! So far: the plant physics ([`plant`]), written from the paper's equations
+//! independently of exo-synth's design model. Human motion, sensors, virtual
+//! CAN nodes, the experiments and their metrics are the subject of the
+//! simulated-world issue.
+
+pub mod plant;
