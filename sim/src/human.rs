@@ -1,4 +1,4 @@
-//! Human motion: the normative knee and ankle curves of slow walking, and
+//! Human motion: the normative knee curve of slow walking, and
 //! the true gait sub-phase of every instant of the cycle.
 //!
 //! Source: M. H. Schwartz, A. Rozumalski, J. P. Trost, "The effect of walking
@@ -8,9 +8,11 @@
 //! an adult leg of 0.9–1.0 m is 0.18–0.19). The coefficients below are the
 //! first 8 Fourier harmonics of the class means (51 samples, 0–100 % in 2 %
 //! steps, the 100 % sample dropped as periodic), computed once from
-//! `schwartz2008_sagittal.csv`; the reconstruction is within 0.18° (knee) and
-//! 0.44° (ankle) of every tabulated mean (checked by a test when the data is
-//! present). The product embeds the numbers and never reads the data.
+//! `schwartz2008_sagittal.csv`; the reconstruction is within 0.18° of every
+//! tabulated mean (checked by a test when the data is present). The product
+//! embeds the numbers and never reads the data. (Hip and ankle curves, needed
+//! for segment kinematics and IMU synthesis, follow the same recipe: 8
+//! harmonics reproduce them within 0.07° and 0.44°.)
 
 use crate::plant::Physics;
 
