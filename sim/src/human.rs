@@ -1,4 +1,4 @@
-//! Human motion: the normative knee curve of slow walking, and
+//! Human motion: the normative knee, hip and ankle curves of slow walking, and
 //! the true gait sub-phase of every instant of the cycle.
 //!
 //! Source: M. H. Schwartz, A. Rozumalski, J. P. Trost, "The effect of walking
@@ -10,9 +10,8 @@
 //! steps, the 100 % sample dropped as periodic), computed once from
 //! `schwartz2008_sagittal.csv`; the reconstruction is within 0.18° of every
 //! tabulated mean (checked by a test when the data is present). The product
-//! embeds the numbers and never reads the data. (Hip and ankle curves, needed
-//! for segment kinematics and IMU synthesis, follow the same recipe: 8
-//! harmonics reproduce them within 0.07° and 0.44°.)
+//! embeds the numbers and never reads the data. Hip and ankle follow the
+//! same recipe (within 0.07° and 0.44°).
 
 use crate::plant::Physics;
 
@@ -30,6 +29,59 @@ const KNEE_HARMONICS_DEG: [(f64, f64); 8] = [
     (0.0069, 0.0174),
 ];
 
+/// Hip flexion, VerySlow: mean and harmonics [deg] (within 0.07° of the table).
+const HIP_MEAN_DEG: f64 = 16.7766;
+const HIP_HARMONICS_DEG: [(f64, f64); 8] = [
+    (14.2021, -1.1330),
+    (-0.0928, -3.0806),
+    (-0.4944, 0.4614),
+    (0.0221, -0.0712),
+    (-0.1468, 0.0242),
+    (-0.0154, 0.0317),
+    (-0.0218, -0.0209),
+    (-0.0283, -0.0186),
+];
+/// Ankle dorsiflexion, VerySlow: mean and harmonics [deg] (within 0.44° of the table).
+const ANKLE_MEAN_DEG: f64 = 3.1479;
+const ANKLE_HARMONICS_DEG: [(f64, f64); 8] = [
+    (-6.0891, 1.2195),
+    (1.8321, -3.2962),
+    (-2.7349, -1.7282),
+    (-0.1385, 0.9366),
+    (0.5213, -0.2601),
+    (0.0329, -0.1017),
+    (0.2087, 0.0208),
+    (0.1787, -0.1026),
+];
+
+fn series(mean: f64, harmonics: &[(f64, f64)], x: f64) -> f64 {
+    let mut v = mean;
+    for (h, (a, b)) in harmonics.iter().enumerate() {
+        let w = 2.0 * std::f64::consts::PI * (h + 1) as f64;
+        v += a * (w * x).cos() + b * (w * x).sin();
+    }
+    v.to_radians()
+}
+
+fn series_rate(harmonics: &[(f64, f64)], x: f64) -> f64 {
+    let mut v = 0.0;
+    for (h, (a, b)) in harmonics.iter().enumerate() {
+        let w = 2.0 * std::f64::consts::PI * (h + 1) as f64;
+        v += w * (-a * (w * x).sin() + b * (w * x).cos());
+    }
+    v.to_radians()
+}
+
+/// Foot pitch in the sagittal plane (pelvis upright): hip − knee + ankle [rad].
+pub fn foot_pitch(x: f64) -> f64 {
+    series(HIP_MEAN_DEG, &HIP_HARMONICS_DEG, x) - knee_flexion(x) + series(ANKLE_MEAN_DEG, &ANKLE_HARMONICS_DEG, x)
+}
+
+/// d/dx of [`foot_pitch`] [rad per cycle].
+pub fn foot_pitch_rate(x: f64) -> f64 {
+    series_rate(&HIP_HARMONICS_DEG, x) - knee_flexion_rate(x) + series_rate(&ANKLE_HARMONICS_DEG, x)
+}
+
 /// Ipsilateral foot off, VerySlow class [fraction of the cycle] (Schwartz 2008, cycle events).
 pub const FOOT_OFF: f64 = 0.68;
 /// Opposite foot off and opposite foot contact, VerySlow [fraction].
@@ -38,22 +90,12 @@ pub const OPPOSITE_FOOT_CONTACT: f64 = 0.50;
 
 /// Knee flexion at cycle fraction `x` [rad] (positive: flexion).
 pub fn knee_flexion(x: f64) -> f64 {
-    let mut v = KNEE_MEAN_DEG;
-    for (h, (a, b)) in KNEE_HARMONICS_DEG.iter().enumerate() {
-        let w = 2.0 * std::f64::consts::PI * (h + 1) as f64;
-        v += a * (w * x).cos() + b * (w * x).sin();
-    }
-    v.to_radians()
+    series(KNEE_MEAN_DEG, &KNEE_HARMONICS_DEG, x)
 }
 
 /// d/dx of [`knee_flexion`] [rad per cycle].
 pub fn knee_flexion_rate(x: f64) -> f64 {
-    let mut v = 0.0;
-    for (h, (a, b)) in KNEE_HARMONICS_DEG.iter().enumerate() {
-        let w = 2.0 * std::f64::consts::PI * (h + 1) as f64;
-        v += w * (-a * (w * x).sin() + b * (w * x).cos());
-    }
-    v.to_radians()
+    series_rate(&KNEE_HARMONICS_DEG, x)
 }
 
 /// The true gait sub-phase (index of the paper's modes LR, MSt, TSt, ISW,
@@ -100,14 +142,18 @@ mod tests {
         };
         let mut lines = text.lines();
         let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-        let col = header.iter().position(|h| *h == "knee_flex_VerySlow_mean_deg").unwrap();
-        let mut worst = 0.0f64;
+        let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+        let (knee, hip, ankle) =
+            (col("knee_flex_VerySlow_mean_deg"), col("hip_flex_VerySlow_mean_deg"), col("ankle_dorsi_VerySlow_mean_deg"));
+        let mut worst = [0.0f64; 3];
         for line in lines {
             let f: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
-            let err = (knee_flexion(f[0] / 100.0).to_degrees() - f[col]).abs();
-            worst = worst.max(err);
+            let x = f[0] / 100.0;
+            worst[0] = worst[0].max((knee_flexion(x).to_degrees() - f[knee]).abs());
+            worst[1] = worst[1].max((series(HIP_MEAN_DEG, &HIP_HARMONICS_DEG, x).to_degrees() - f[hip]).abs());
+            worst[2] = worst[2].max((series(ANKLE_MEAN_DEG, &ANKLE_HARMONICS_DEG, x).to_degrees() - f[ankle]).abs());
         }
-        assert!(worst < 0.2, "worst deviation {worst}°");
+        assert!(worst[0] < 0.2 && worst[1] < 0.1 && worst[2] < 0.5, "worst deviations (knee, hip, ankle) {worst:?}°");
     }
 
     #[test]
