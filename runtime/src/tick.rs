@@ -267,6 +267,67 @@ mod tests {
     }
 
     #[test]
+    fn no_input_sequence_lets_an_unbounded_command_out() {
+        let g = gains();
+        let mut rt = Runtime::new(ControllerKind::Markovian);
+        struct Rng(u64);
+        impl Rng {
+            fn next(&mut self) -> f64 {
+                self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (self.0 >> 11) as f64 / (1u64 << 53) as f64
+            }
+            /// Mostly a value in ±scale, rarely NaN, infinite or huge.
+            fn value(&mut self, scale: f32) -> f32 {
+                match (self.next() * 1000.0) as u32 {
+                    0 => f32::NAN,
+                    1 => f32::INFINITY,
+                    2 => -1e30,
+                    3..=9 => ((self.next() * 2.0 - 1.0) as f32) * scale * 100.0,
+                    _ => ((self.next() * 2.0 - 1.0) as f32) * scale,
+                }
+            }
+        }
+        let mut r = Rng(3);
+        let mut running = 0usize;
+        for k in 1..20_000u64 {
+            let now = k * 5000;
+            let mut legs = [LegInputs::default(); LEGS];
+            for leg in &mut legs {
+                for imu in &mut leg.imu {
+                    if r.next() < 0.98 {
+                        *imu = Some(ImuSample {
+                            t_us: now,
+                            gyro: [r.value(0.5), r.value(0.5), r.value(0.5)],
+                            acc: [r.value(1.0), r.value(1.0), 9.81 + r.value(1.0)],
+                        });
+                    }
+                }
+                if r.next() < 0.99 {
+                    leg.force_torque = Some(ForceTorqueSample { t_us: now, tau_i: r.value(5.0) });
+                }
+                if r.next() < 0.99 {
+                    leg.drive = Some(DriveSample {
+                        t_us: now,
+                        motor_position: r.value(10.0),
+                        motor_velocity: r.value(100.0),
+                        link_angle: r.value(0.1),
+                        link_velocity: r.value(1.0),
+                        fault: r.next() < 0.001,
+                    });
+                }
+            }
+            let out = step(&mut rt, &g, &Inputs { now_us: now, legs, start: r.next() < 0.5, reset: r.next() < 0.2 });
+            for o in out {
+                running += (o.supervisor.state == State::Running && o.command != 0.0) as usize;
+                assert!(o.command.is_finite(), "tick {k}: non-finite command");
+                assert!(o.command.abs() <= g.limits.max_motor_velocity_rad_s, "tick {k}: command {}", o.command);
+            }
+        }
+        // The sequence must exercise the running path, not only the stops.
+        assert!(running > 1000, "only {running} running ticks");
+    }
+
+    #[test]
     fn a_standing_subject_gives_zero_knee_angle_and_the_spring_torque_from_encoders() {
         let g = gains();
         let mut leg = Leg::new(ControllerKind::Markovian);

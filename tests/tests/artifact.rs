@@ -111,3 +111,40 @@ fn encode_decode_round_trips_and_is_deterministic() {
     let mut small = vec![0u8; 60];
     assert_eq!(artifact::encode(&g, &digest, &mut small), Err(ArtifactError::BufferTooSmall));
 }
+
+#[test]
+fn every_single_bit_flip_and_every_truncation_is_refused() {
+    let good = paper_bytes();
+    for i in 0..good.len() {
+        for bit in 0..8 {
+            let mut b = good.clone();
+            b[i] ^= 1 << bit;
+            assert!(artifact::decode(&b).is_err(), "bit {bit} of byte {i} flipped and still accepted");
+        }
+    }
+    for len in 0..good.len() {
+        assert!(artifact::decode(&good[..len]).is_err(), "truncated to {len} bytes and still accepted");
+    }
+}
+
+#[test]
+fn arbitrary_bytes_never_panic() {
+    let mut seed = 5u64;
+    let mut next = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 33) as u8
+    };
+    let good = paper_bytes();
+    for n in 0..20_000 {
+        // Random garbage, and valid framing around a random body.
+        let len = (next() as usize * 7) % 900;
+        let mut b: Vec<u8> = (0..len).map(|_| next()).collect();
+        if n % 2 == 0 && b.len() > HEADER_LEN + 4 {
+            b[..HEADER_LEN].copy_from_slice(&good[..HEADER_LEN]);
+            let body = (b.len() - HEADER_LEN - 4) as u32;
+            b[12..16].copy_from_slice(&body.to_le_bytes());
+            reseal(&mut b);
+        }
+        let _ = artifact::decode(&b);
+    }
+}
