@@ -2,7 +2,9 @@
 //! φ_eq = 0.5 sin(π t) in mode LR, perfect sensors, the paper's drive model.
 //! Prints the RMS interaction torque with the motor off (τ_m = B_w·0 = 0,
 //! the worm free), the Markovian cascade, and the PID baseline with its
-//! placeholder gains (not yet tuned: the simulated-world issue does that).
+//! placeholder gains (not yet tuned: the simulated-world issue does that),
+//! and two experiments: the cascade with a feed-forward of the robot's own
+//! damping torque B_r φ̇_r, with K_p = 1 and 5 (derivative term dropped).
 //! `cargo run --release -p exo-sim --example closed_loop`
 
 use exo_runtime::control::{Controller, ControllerKind, Measured};
@@ -12,7 +14,14 @@ fn main() {
     let g = exo_runtime::decode(include_bytes!("../../gains/paper.gains")).unwrap();
     let p = Physics { j_r: 0.885, b_r: 60.0, k_s: 105.0, j_w: 0.47, n_r: 150.0, k_a: 200.0, b_a: 10.0, k_h: 175.0, b_h: 2.0, j_h: 0.0 };
     let drive = Drive::TorqueProportional { b_w: 0.00287 };
-    for (label, mode) in [("motor off (τ_m = 0)", 0), ("Markovian cascade (eq. 18)", 1), ("PID baseline (placeholder gains)", 2)] {
+    let modes = [
+        ("motor off (τ_m = 0)", 0),
+        ("Markovian cascade (eq. 18)", 1),
+        ("PID baseline (placeholder gains)", 2),
+        ("cascade + B_r φ̇_r feed-forward", 3),
+        ("cascade, K_p = 5, + feed-forward", 4),
+    ];
+    for (label, mode) in modes {
         let mut s = State::default();
         let mut c = Controller::new(if mode == 2 { ControllerKind::Pid } else { ControllerKind::Markovian });
         let (mut sum, mut n, mut peak_u) = (0.0, 0.0, 0.0f64);
@@ -29,7 +38,17 @@ fn main() {
                 dphi_h: s.dphi_h as f32,
                 phi_h: s.phi_h as f32,
             };
-            let u = if mode == 0 { 0.0 } else { c.step(&g, 0, &m).command as f64 };
+            let u = match mode {
+                0 => 0.0,
+                1 | 2 => c.step(&g, 0, &m).command as f64,
+                // Experiments for the simulated-world issue: the outer loop of
+                // eq. (18) plus the torque the robot's own damping needs.
+                _ => {
+                    let kp = if mode == 4 { 5.0 } else { 1.0 };
+                    let tau_rd = -kp * m.tau_i + (p.b_r as f32) * m.dphi_r;
+                    c.step_inner(&g, 0, &m, tau_rd).command as f64
+                }
+            };
             peak_u = peak_u.max(u.abs());
             s = p.step(&drive, &s, &Input { omega_cmd: u, phi_eq, dphi_eq }, 0.005, 5);
             if !s.phi_r.is_finite() || s.phi_r.abs() > 10.0 {
