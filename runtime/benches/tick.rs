@@ -33,6 +33,7 @@ fn leg_inputs(k: u64) -> LegInputs {
             link_velocity: 0.1 * ph.cos(),
             fault: false,
         }),
+        mode: None,
     }
 }
 

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 /// The eight bytes every artifact starts with.
 pub const MAGIC: [u8; 8] = *b"EXOGAINS";
 /// Bumped when an older runtime could misread the body.
-pub const FORMAT_MAJOR: u16 = 1;
+pub const FORMAT_MAJOR: u16 = 2;
 /// Bumped for compatible additions.
 pub const FORMAT_MINOR: u16 = 0;
 /// Bytes before the body.
@@ -121,6 +121,16 @@ pub struct RobotConstants {
     pub nr: f32,
     /// Attachment damping [Nm s/rad] (eq. 18 divides by it).
     pub ba: f32,
+    /// Link inertia [kg m²] and damping [Nm s/rad] (eq. 4): the link
+    /// feed-forward of the outer loop.
+    pub jr: f32,
+    pub br: f32,
+    /// Worm-wheel-side drive inertia [kg m²] and the drive's torque per
+    /// unit command B_w (eq. 5), attachment stiffness [Nm/rad] (eq. 1):
+    /// the nominal plant, for simulation and checks.
+    pub jw: f32,
+    pub bw: f32,
+    pub ka: f32,
 }
 
 /// Outer loop settings.
@@ -128,6 +138,11 @@ pub struct RobotConstants {
 pub struct OuterLoop {
     /// Cut-off of the first-order filter on dτ_i/dt [Hz].
     pub derivative_cutoff_hz: f32,
+    /// Multiplies K_p and K_d of eq. (18) (1 is the paper's loop).
+    pub interaction_gain: f32,
+    /// Fraction of the link's own dynamics `J_r φ̈_r + B_r φ̇_r` added to
+    /// τ_r^d as feed-forward (0 is the paper's loop).
+    pub link_feedforward: f32,
 }
 
 /// Estimator settings (Algorithm 1).
@@ -393,6 +408,14 @@ fn finite(field: &'static str, v: f32) -> Result<f32, ArtifactError> {
     }
 }
 
+fn nonnegative(field: &'static str, v: f32) -> Result<(), ArtifactError> {
+    if finite(field, v)? >= 0.0 {
+        Ok(())
+    } else {
+        Err(ArtifactError::OutOfRange { field })
+    }
+}
+
 fn positive(field: &'static str, v: f32) -> Result<(), ArtifactError> {
     if finite(field, v)? > 0.0 {
         Ok(())
@@ -448,6 +471,13 @@ impl Gains {
         positive("robot.ks", self.robot.ks)?;
         positive("robot.nr", self.robot.nr)?;
         positive("robot.ba", self.robot.ba)?;
+        positive("robot.jr", self.robot.jr)?;
+        nonnegative("robot.br", self.robot.br)?;
+        positive("robot.jw", self.robot.jw)?;
+        positive("robot.bw", self.robot.bw)?;
+        positive("robot.ka", self.robot.ka)?;
+        positive("outer.interaction_gain", self.outer.interaction_gain)?;
+        nonnegative("outer.link_feedforward", self.outer.link_feedforward)?;
         positive("outer.derivative_cutoff_hz", self.outer.derivative_cutoff_hz)?;
         let e = &self.estimator;
         non_negative("estimator.mu0", e.mu0)?;

@@ -92,6 +92,8 @@ pub struct Controller {
     /// Integral of the torque error (Markovian) or of τ_i (PID).
     integral: f32,
     dtau_i: FilteredDerivative,
+    /// Filtered link acceleration φ̈_r for the link feed-forward.
+    ddphi_r: FilteredDerivative,
     mode: Option<usize>,
     last_command: f32,
 }
@@ -115,7 +117,8 @@ pub struct ControlOutput {
 
 impl Controller {
     pub const fn new(kind: ControllerKind) -> Self {
-        Self { kind, integral: 0.0, dtau_i: FilteredDerivative { last: None, value: 0.0 }, mode: None, last_command: 0.0 }
+        const EMPTY: FilteredDerivative = FilteredDerivative { last: None, value: 0.0 };
+        Self { kind, integral: 0.0, dtau_i: EMPTY, ddphi_r: EMPTY, mode: None, last_command: 0.0 }
     }
 
     pub fn kind(&self) -> ControllerKind {
@@ -136,6 +139,7 @@ impl Controller {
     pub fn idle(&mut self, g: &Gains, m: &Measured) {
         let alpha = lowpass_alpha(g.outer.derivative_cutoff_hz, g.ts_s);
         self.dtau_i.update(m.tau_i, alpha, g.ts_s);
+        self.ddphi_r.update(m.dphi_r, alpha, g.ts_s);
         self.integral = 0.0;
         self.last_command = 0.0;
         self.mode = None;
@@ -147,14 +151,24 @@ impl Controller {
         let ts = g.ts_s;
         let alpha = lowpass_alpha(g.outer.derivative_cutoff_hz, ts);
         let dtau_i = self.dtau_i.update(m.tau_i, alpha, ts);
+        let ddphi_r = self.ddphi_r.update(m.dphi_r, alpha, ts);
         let dtau_r = spring_rate(g, m);
         let limits = CommandLimits::of(g);
         let mode = if mode < g.modes.len() { mode } else { self.mode.unwrap_or(0) };
         match self.kind {
             ControllerKind::Markovian => {
-                // Outer loop, eq. (17) with K_p, K_d of eq. (18): τ_r^d = −K_p τ_i − K_d τ̇_i.
+                // Outer loop, eq. (17) with K_p, K_d of eq. (18), scaled:
+                // τ_r^d = −c (K_p τ_i + K_d τ̇_i) + f (J_r φ̈_r + B_r φ̇_r).
+                // The feed-forward supplies the torque the link's own inertia
+                // and damping (eq. 4) need to move with the wearer, so the
+                // τ_i feedback only corrects what the model misses (the
+                // paper's conclusion names this inverse-dynamics term as
+                // future work).
                 let gains = &g.modes[mode];
-                let tau_r_desired = -gains.outer_kp * m.tau_i - gains.outer_kd * dtau_i;
+                let o = &g.outer;
+                let feedback = gains.outer_kp * m.tau_i + gains.outer_kd * dtau_i;
+                let link = g.robot.jr * ddphi_r + g.robot.br * m.dphi_r;
+                let tau_r_desired = -o.interaction_gain * feedback + o.link_feedforward * link;
                 self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &limits)
             }
             ControllerKind::Pid => self.pid(g, m, dtau_i, &limits),
@@ -167,6 +181,7 @@ impl Controller {
         let ts = g.ts_s;
         let alpha = lowpass_alpha(g.outer.derivative_cutoff_hz, ts);
         let dtau_i = self.dtau_i.update(m.tau_i, alpha, ts);
+        self.ddphi_r.update(m.dphi_r, alpha, ts);
         let dtau_r = spring_rate(g, m);
         let mode = if mode < g.modes.len() { mode } else { self.mode.unwrap_or(0) };
         self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &CommandLimits::of(g))

@@ -345,9 +345,10 @@ mod tests {
         let truth = from_rotation_vector(&[30f32.to_radians(), 0.0, 0.0]);
         let g_sensor = rotate(&conj(&truth), &[0.0, 0.0, 9.81]);
         let mut f = ImuFilter::new();
-        // Start from a wrong attitude: initialise level, then let it converge.
+        // Start from a wrong attitude: initialise level, then let it converge
+        // (the small gradient step of the defaults needs ~20 s from 30° off).
         f.update(&c, &[0.0; 3], &[0.0, 0.0, 9.81], 0.01);
-        for _ in 0..500 {
+        for _ in 0..3000 {
             f.update(&c, &[0.0; 3], &g_sensor, 0.01);
         }
         assert!(inclination_error_deg(&f.attitude(), &truth) < 0.05, "{}", inclination_error_deg(&f.attitude(), &truth));

@@ -53,6 +53,9 @@ pub struct LegInputs {
     pub imu: [Option<ImuSample>; IMUS],
     pub force_torque: Option<ForceTorqueSample>,
     pub drive: Option<DriveSample>,
+    /// A Markov mode given from outside (the paper's free-movement
+    /// experiment draws θ from the chain); `None`: the gait detector's phase.
+    pub mode: Option<u8>,
 }
 
 /// One tick's inputs.
@@ -174,7 +177,7 @@ impl Leg {
         // idles (filters warm, integral and command at zero).
         let will_run = matches!(self.supervisor.state(), State::Running) || (self.supervisor.state() == State::Ready && start);
         let control = if will_run {
-            self.controller.step(g, gait.phase.index(), &measured)
+            self.controller.step(g, inputs.mode.map_or(gait.phase.index(), usize::from), &measured)
         } else {
             self.controller.idle(g, &measured);
             ControlOutput::default()
@@ -236,6 +239,7 @@ mod tests {
             imu: [Some(imu); IMUS],
             force_torque: Some(ForceTorqueSample { t_us, tau_i: 0.0 }),
             drive: Some(DriveSample { t_us, ..DriveSample::default() }),
+            mode: None,
         }
     }
 

@@ -72,6 +72,30 @@ fn series_rate(harmonics: &[(f64, f64)], x: f64) -> f64 {
     v.to_radians()
 }
 
+fn series_accel(harmonics: &[(f64, f64)], x: f64) -> f64 {
+    let mut v = 0.0;
+    for (h, (a, b)) in harmonics.iter().enumerate() {
+        let w = 2.0 * std::f64::consts::PI * (h + 1) as f64;
+        v -= w * w * (a * (w * x).cos() + b * (w * x).sin());
+    }
+    v.to_radians()
+}
+
+/// Hip flexion at cycle fraction `x` [rad] and its d/dx [rad per cycle].
+pub fn hip_flexion(x: f64) -> (f64, f64) {
+    (series(HIP_MEAN_DEG, &HIP_HARMONICS_DEG, x), series_rate(&HIP_HARMONICS_DEG, x))
+}
+
+/// Ankle dorsiflexion at cycle fraction `x` [rad] and its d/dx [rad per cycle].
+pub fn ankle_dorsiflexion(x: f64) -> (f64, f64) {
+    (series(ANKLE_MEAN_DEG, &ANKLE_HARMONICS_DEG, x), series_rate(&ANKLE_HARMONICS_DEG, x))
+}
+
+/// d²/dx² of [`knee_flexion`] [rad per cycle²].
+pub fn knee_flexion_accel(x: f64) -> f64 {
+    series_accel(&KNEE_HARMONICS_DEG, x)
+}
+
 /// Foot pitch in the sagittal plane (pelvis upright): hip − knee + ankle [rad].
 pub fn foot_pitch(x: f64) -> f64 {
     series(HIP_MEAN_DEG, &HIP_HARMONICS_DEG, x) - knee_flexion(x) + series(ANKLE_MEAN_DEG, &ANKLE_HARMONICS_DEG, x)

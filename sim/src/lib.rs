@@ -1,10 +1,18 @@
 //! exo-sim: the simulated world the controller is judged in.
 //!
-//! So far: the plant physics ([`plant`]), written from the paper's equations
-//! independently of exo-synth's design model, and the normative human
-//! motion with its true gait phases ([`human`]). Sensors, virtual
-//! CAN nodes, the experiments and their metrics are the subject of the
-//! simulated-world issue.
+//! - [`plant`]: physics of eqs. (1)–(5), written independently of exo-synth's design model;
+//! - [`human`]: normative slow-walking curves and the true gait phases;
+//! - [`motion`]: the wearer's intent in the paper's two experiments;
+//! - [`world`]: the true subject, drawn away from the design (mismatch);
+//! - [`sensors`]: IMUs, F/T and encoders synthesised from the kinematics;
+//! - [`experiment`]: the closed loop through the runtime's tick;
+//! - [`metrics`]: Table II's per-phase statistics and the other figures.
 
+pub mod experiment;
 pub mod human;
+pub mod metrics;
+pub mod motion;
 pub mod plant;
+pub mod rng;
+pub mod sensors;
+pub mod world;

@@ -76,8 +76,21 @@ pub fn gains(d: &Design) -> Gains {
         ts_s: s.model.ts_s as f32,
         modes,
         chain: rows,
-        robot: rt::RobotConstants { ks: s.robot.k_s as f32, nr: s.robot.n_r as f32, ba: s.attachment.b_a as f32 },
-        outer: rt::OuterLoop { derivative_cutoff_hz: s.outer.derivative_cutoff_hz as f32 },
+        robot: rt::RobotConstants {
+            ks: s.robot.k_s as f32,
+            nr: s.robot.n_r as f32,
+            ba: s.attachment.b_a as f32,
+            jr: s.robot.j_r as f32,
+            br: s.robot.b_r as f32,
+            jw: s.robot.j_w as f32,
+            bw: s.robot.b_w as f32,
+            ka: s.attachment.k_a as f32,
+        },
+        outer: rt::OuterLoop {
+            derivative_cutoff_hz: s.outer.derivative_cutoff_hz as f32,
+            interaction_gain: s.outer.interaction_gain as f32,
+            link_feedforward: s.outer.link_feedforward as f32,
+        },
         estimator: rt::EstimatorConfig {
             mu0: e.mu0 as f32,
             beta: e.beta as f32,

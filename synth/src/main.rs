@@ -4,7 +4,7 @@
 //! proof (or "different" for `diff`), 2 bad input, unreadable files or usage.
 
 use clap::{Parser, Subcommand};
-use exo_synth::{artifact, design, params::Subject, replay, report};
+use exo_synth::{artifact, design, params::Subject, replay, report, simulate};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -83,6 +83,44 @@ enum Command {
         #[arg(short, long)]
         out: Option<PathBuf>,
     },
+    /// Run the paper's experiments (Sec. IV) on the simulated world and print
+    /// the per-phase table of every controller beside the paper's Table II.
+    ///
+    /// Controllers: the artifact's Markovian cascade, the PID baseline (its
+    /// gains from [baseline.pid]; `--tune-pid` searches them), the ablations
+    /// (synthesised from FILE when it is a .toml: MJLS LQR without the
+    /// uncertainty model, the paper's R-LQR, one LQR for a single mode) and
+    /// the motor switched off. Each simulated subject is drawn within the
+    /// mismatch of the design values; all controllers meet the same subjects.
+    /// Figures are taken after a 3 s warm-up, per true phase.
+    Simulate {
+        /// Subject parameter file (.toml, compiled first) or artifact (.gains).
+        file: PathBuf,
+        #[command(flatten)]
+        sim: SimArgs,
+        /// Search the PID baseline's gains (grid, seed 1) and print the best as TOML.
+        #[arg(long)]
+        tune_pid: bool,
+        /// Print one JSON object on standard output instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run `simulate` and write a folder a person can open: README.md with the
+    /// tables, report.json, the time course of each controller (torques,
+    /// velocities, command, modes; the paper's Figs. 3–5) and per-phase bars,
+    /// as SVG and PNG.
+    Report {
+        /// Subject parameter file (.toml) or artifact (.gains).
+        file: PathBuf,
+        /// Output folder (created).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        sim: SimArgs,
+        /// Seconds shown in the time-course figures (the end of the first subject's run).
+        #[arg(long, default_value_t = 8.0)]
+        window: f64,
+    },
     /// Propose gait-detector thresholds (R1, R2, foot-rate events, dwell,
     /// timeout) from a walking trial, printed as a `[gait]` TOML section.
     CalibrateGait {
@@ -92,6 +130,89 @@ enum Command {
         #[arg(long)]
         artifact: PathBuf,
     },
+}
+
+/// The simulated experiment, shared by `simulate` and `report`.
+#[derive(clap::Args)]
+struct SimArgs {
+    /// `gait` (2 km/h treadmill, detected phases) or `free` (random
+    /// movements, the chain's mode sequence given to the controller).
+    #[arg(long, value_enum, default_value_t = ExperimentArg::Gait)]
+    experiment: ExperimentArg,
+    /// Simulated time per run [s].
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
+    /// Seed of the first subject (subject i uses seed + i).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Relative half-width of the human and attachment parameter draws.
+    #[arg(long, default_value_t = 0.2)]
+    mismatch: f64,
+    /// Relative half-width of the robot parameter draws (identified on the bench).
+    #[arg(long, default_value_t = 0.05)]
+    robot_mismatch: f64,
+    /// Number of simulated subjects (Monte Carlo), run in parallel.
+    #[arg(long, default_value_t = 1)]
+    subjects: usize,
+    /// Perfect sensors (no noise, bias, offset or quantisation).
+    #[arg(long)]
+    ideal_sensors: bool,
+    /// The drive as an EPOS-like PI velocity loop instead of the paper's τ_m = B_w ω.
+    #[arg(long)]
+    epos_drive: bool,
+}
+
+impl SimArgs {
+    fn setup(&self) -> Result<exo_sim::experiment::Setup, Failure> {
+        if !(self.seconds.is_finite() && self.seconds > 0.0 && self.seconds <= 86_400.0) {
+            return Err(input_error(format!("--seconds must be within 0 and 86400 (got {})", self.seconds)));
+        }
+        for (name, v) in [("mismatch", self.mismatch), ("robot-mismatch", self.robot_mismatch)] {
+            if !(v.is_finite() && (0.0..0.9).contains(&v)) {
+                return Err(input_error(format!("--{name} must be within 0 and 0.9 (got {v})")));
+            }
+        }
+        if self.subjects == 0 || self.subjects > 10_000 {
+            return Err(input_error("--subjects must be within 1 and 10000"));
+        }
+        let experiment = match self.experiment {
+            ExperimentArg::Gait => exo_sim::experiment::Experiment::Gait,
+            ExperimentArg::Free => exo_sim::experiment::Experiment::Free,
+        };
+        let mut setup = exo_sim::experiment::Setup::new(experiment, self.seconds, self.seed);
+        setup.mismatch = exo_sim::world::Mismatch { human: self.mismatch, robot: self.robot_mismatch };
+        if self.ideal_sensors {
+            setup.sensors = exo_sim::sensors::SensorConfig::ideal();
+        }
+        if self.epos_drive {
+            setup.drive = exo_sim::world::DriveModel::EposPi;
+        }
+        Ok(setup)
+    }
+}
+
+/// Compile or read FILE, the lineup, and every run, with a progress bar.
+fn simulate_file(file: &Path, sim: &SimArgs, quiet: bool) -> Result<(exo_runtime::Gains, Vec<simulate::Entry>, simulate::Report), Failure> {
+    let setup = sim.setup()?;
+    let (gains, _) = read_artifact(file)?;
+    let subject = if file.extension().is_some_and(|e| e == "toml") {
+        Some(Subject::load(file).map_err(|e| input_error(e.to_string()))?)
+    } else {
+        None
+    };
+    let mut notes = Vec::new();
+    let entries = simulate::lineup(&gains, subject.as_ref(), &mut notes);
+    let bar = progress_bar((entries.len() * sim.subjects) as u64, quiet);
+    let runs = simulate::simulate(&gains, &entries, &setup, sim.subjects, &|| bar.inc(1));
+    bar.finish_and_clear();
+    let report = simulate::report(&entries, &runs, &setup, sim.subjects, notes);
+    Ok((gains, entries, report))
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ExperimentArg {
+    Gait,
+    Free,
 }
 
 /// A failure with its exit code.
@@ -223,11 +344,68 @@ fn run(cli: Cli) -> Result<u8, Failure> {
             print!("{}", replay::calibration_toml(&c));
             Ok(0)
         }
+        Command::Simulate { file, sim, tune_pid, json } => {
+            if tune_pid {
+                let (gains, _) = read_artifact(&file)?;
+                let setup = sim.setup()?;
+                print!("{}", simulate::render_pid_search(&simulate::tune_pid(&gains, &setup), &setup));
+                return Ok(0);
+            }
+            let (_, _, r) = simulate_file(&file, &sim, json)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r).map_err(|e| input_error(e.to_string()))?);
+            } else {
+                print!("{}", simulate::render(&r));
+            }
+            Ok(0)
+        }
+        Command::Report { file, out, sim, window } => {
+            if !(window.is_finite() && window > 0.0) {
+                return Err(input_error(format!("--window must be a positive number of seconds (got {window})")));
+            }
+            exo_synth::plots::load_font().map_err(|e| input_error(e.to_string()))?;
+            let (gains, entries, r) = simulate_file(&file, &sim, false)?;
+            std::fs::create_dir_all(&out).map_err(|e| input_error(format!("{}: cannot create: {e}", out.display())))?;
+            let fail = |what: &str, e: &dyn std::fmt::Display| input_error(format!("{}: cannot write {what}: {e}", out.display()));
+            let setup = exo_sim::experiment::Setup { record: true, ..sim.setup()? };
+            let mut figures = Vec::new();
+            for e in &entries {
+                let run = exo_sim::experiment::run(&gains, &e.gains, &setup, e.actuation);
+                let from = (setup.seconds - window).max(0.0);
+                let shown: Vec<_> = run.samples.iter().filter(|s| s.t >= from).copied().collect();
+                let stem = format!("timeline_{}", e.name);
+                exo_synth::plots::write_timeline(&out, &stem, e.name, &shown).map_err(|er| fail(&stem, &er))?;
+                figures.push(stem);
+            }
+            let named: Vec<(&str, &simulate::ControllerReport)> = r.summaries.iter().map(|(n, c)| (*n, c)).collect();
+            exo_synth::plots::write_phase_bars(&out, &named).map_err(|er| fail("phase bars", &er))?;
+            figures.extend(["phases_tau_i".to_string(), "phases_dphi".to_string()]);
+            let json = serde_json::to_string_pretty(&r).map_err(|e| input_error(e.to_string()))?;
+            std::fs::write(out.join("report.json"), json).map_err(|e| fail("report.json", &e))?;
+            std::fs::write(out.join("README.md"), simulate::markdown(&r, &file.display().to_string(), &figures))
+                .map_err(|e| fail("README.md", &e))?;
+            println!("wrote {} (README.md, report.json, {} figures as SVG and PNG)", out.display(), figures.len());
+            Ok(0)
+        }
         Command::Schema => {
             println!("{}", exo_synth::schema_json());
             Ok(0)
         }
     }
+}
+
+/// A progress bar on standard error (hidden when it is not a terminal or
+/// the output is JSON).
+fn progress_bar(len: u64, quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} runs, {eta} left") {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message("simulating");
+    bar
 }
 
 fn main() -> ExitCode {

@@ -219,6 +219,11 @@ pub struct Recursion {
 pub struct Outer {
     /// Cut-off of the filtered derivative of τ_i [Hz].
     pub derivative_cutoff_hz: f64,
+    /// Multiplies K_p = 1 and K_d = B_h/B_a of eq. (18); 1 is the paper's loop.
+    pub interaction_gain: f64,
+    /// Fraction (0–1) of the link's own dynamics `J_r φ̈_r + B_r φ̇_r` added
+    /// to τ_r^d as feed-forward; 0 is the paper's loop.
+    pub link_feedforward: f64,
 }
 
 /// IMU estimator (Algorithm 1).
@@ -434,6 +439,8 @@ impl Subject {
         v.rule("recursion.tolerance", rec.tolerance < 1e-3, "must be below 1e-3");
         v.rule("recursion.max_iterations", rec.max_iterations >= 1, "must be at least 1");
         v.positive("outer.derivative_cutoff_hz", self.outer.derivative_cutoff_hz);
+        v.positive("outer.interaction_gain", self.outer.interaction_gain);
+        v.rule("outer.link_feedforward", (0.0..=1.0).contains(&self.outer.link_feedforward), "must be within 0 and 1");
         self.validate_runtime(&mut v);
         v.finish()
     }

@@ -1,0 +1,208 @@
+//! The closed loop: world → sensors → runtime tick (estimator, gait phase,
+//! cascade, supervisor) → drive → world, every 5 ms, with the plant
+//! integrated by RK4 at 1 kHz in between.
+
+use crate::human;
+use crate::metrics::Metrics;
+use crate::motion::{Free, Gait, Motion, MotionSample, GAIT_PERIOD_S};
+use crate::plant::{Input, State};
+use crate::rng::Rng;
+use crate::sensors::{Geometry, SegmentPose, SensorConfig, Sensors};
+use crate::world::{DriveModel, Mismatch, Subject};
+use exo_runtime::artifact::Gains;
+use exo_runtime::control::ControllerKind;
+use exo_runtime::supervisor::State as SupervisorState;
+use exo_runtime::tick::Leg;
+
+/// The paper's two protocols (Sec. IV).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Experiment {
+    /// Treadmill gait at 2 km/h; the controller's mode is the detected phase.
+    Gait,
+    /// Free movements; the mode sequence comes from the artifact's chain and
+    /// is given to the controller, as in the paper.
+    Free,
+}
+
+/// What drives the motor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Actuation {
+    /// The runtime with this controller.
+    Runtime(ControllerKind),
+    /// The motor off (zero command): the robot as a passive load, the
+    /// reference any controller must beat.
+    MotorOff,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Setup {
+    pub experiment: Experiment,
+    pub seconds: f64,
+    pub seed: u64,
+    pub mismatch: Mismatch,
+    pub sensors: SensorConfig,
+    pub drive: DriveModel,
+    /// Excluded from the metrics (the filters and the gait detector settle).
+    pub warmup_s: f64,
+    /// Stride-to-stride variability of the gait period (1σ, relative).
+    pub stride_variability: f64,
+    /// Keep every sample (for plots).
+    pub record: bool,
+}
+
+impl Setup {
+    pub fn new(experiment: Experiment, seconds: f64, seed: u64) -> Self {
+        Self {
+            experiment,
+            seconds,
+            seed,
+            mismatch: Mismatch { human: 0.2, robot: 0.05 },
+            sensors: SensorConfig::typical(),
+            drive: DriveModel::Paper,
+            warmup_s: 3.0,
+            stride_variability: 0.03,
+            record: false,
+        }
+    }
+}
+
+/// One control tick as recorded.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sample {
+    pub t: f64,
+    pub true_mode: u8,
+    /// The mode the controller used.
+    pub mode: u8,
+    pub tau_i: f64,
+    pub tau_r: f64,
+    pub tau_r_desired: f64,
+    pub phi_h: f64,
+    pub phi_r: f64,
+    pub dphi_h: f64,
+    pub dphi_r: f64,
+    pub knee_estimate: f64,
+    pub command: f64,
+}
+
+/// Where the supervisor stopped the run, if it did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stop {
+    pub t: f64,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Run {
+    pub subject: Subject,
+    pub metrics: Metrics,
+    pub samples: Vec<Sample>,
+    pub stop: Option<Stop>,
+}
+
+/// Run one experiment with the controller of artifact `g` on the world of
+/// artifact `world` (its nominal subject, modes and chain). The subject is
+/// drawn from the world's nominal values with `setup.mismatch` (seeded):
+/// the same draw for every controller with the same seed, so controllers
+/// meet the same person.
+pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run {
+    let mut rng = Rng::new(setup.seed);
+    let subject = Subject::nominal(world).drawn(&setup.mismatch, &mut rng.fork());
+    let mut motion = match setup.experiment {
+        Experiment::Gait => Motion::Gait(Gait::new(rng.fork(), GAIT_PERIOD_S, setup.stride_variability)),
+        Experiment::Free => {
+            let modes = world.modes.len();
+            let chain = world.chain.iter().take(modes).map(|row| row[..modes].iter().map(|&p| p as f64).collect()).collect();
+            Motion::Free(Free::new(rng.fork(), 1.57, chain))
+        }
+    };
+    let mut sensors = Sensors::new(setup.sensors, Geometry::default(), g.estimator.imu_rate_hz as f64, rng.fork());
+    let kind = match actuation {
+        Actuation::Runtime(k) => k,
+        Actuation::MotorOff => ControllerKind::Markovian,
+    };
+    let mut leg = Leg::new(kind);
+    let drive = subject.drive(setup.drive);
+    let ts = g.ts_s as f64;
+    let ticks = (setup.seconds / ts).round() as usize;
+    let mut metrics = Metrics::new(world.modes.len());
+    let mut samples = Vec::with_capacity(if setup.record { ticks } else { 0 });
+    let mut stop = None;
+
+    // Start at rest on the first posture of the motion.
+    let mut m: MotionSample = motion.sample(0.0);
+    let phi0 = m.knee[0];
+    let mut s = State { phi_w: phi0, phi_r: phi0, phi_h: phi0, ..State::default() };
+    for k in 0..ticks {
+        let t = k as f64 * ts;
+        if k > 0 {
+            m = motion.sample(t);
+        }
+        let p = subject.physics(m.mode);
+        let now_us = (t * 1e6).round() as u64;
+        let pose = segment_pose(&m, &s);
+        let mut inputs = sensors.read(now_us, ts, &p, &s, &pose);
+        if setup.experiment == Experiment::Free {
+            // A controller with fewer modes (the single-mode ablation) uses its last.
+            inputs.mode = Some(m.mode.min(g.modes.len() - 1) as u8);
+        }
+        let out = leg.step(g, now_us, &inputs, true, false);
+        let command = match actuation {
+            Actuation::Runtime(_) => out.command as f64,
+            Actuation::MotorOff => 0.0,
+        };
+        if stop.is_none() && matches!(actuation, Actuation::Runtime(_)) {
+            if let Some(reason) = out.supervisor.latched {
+                if matches!(out.supervisor.state, SupervisorState::SafeStop | SupervisorState::Fault) {
+                    stop = Some(Stop { t, reason: format!("{reason:?}") });
+                }
+            }
+        }
+        let tau_i = p.interaction_torque(&s);
+        let used_mode = out.telemetry.gait.phase.index().min(255) as u8;
+        let used_mode = if setup.experiment == Experiment::Free { m.mode as u8 } else { used_mode };
+        if t >= setup.warmup_s {
+            let row = &mut metrics.phases[m.mode];
+            row.tau_i.push(tau_i);
+            row.dphi.push(s.phi_r - s.phi_h);
+            metrics.tau_i.push(tau_i);
+            metrics.knee_error.push(out.telemetry.knee_angle as f64 - s.phi_h);
+            metrics.phase_agreement.push((used_mode as usize == m.mode) as u8 as f64);
+            metrics.command.push(command);
+            metrics.tau_r.push(p.spring_torque(&s));
+        }
+        if setup.record {
+            samples.push(Sample {
+                t,
+                true_mode: m.mode as u8,
+                mode: used_mode,
+                tau_i,
+                tau_r: p.spring_torque(&s),
+                tau_r_desired: out.telemetry.control.tau_r_desired as f64,
+                phi_h: s.phi_h,
+                phi_r: s.phi_r,
+                dphi_h: s.dphi_h,
+                dphi_r: s.dphi_r,
+                knee_estimate: out.telemetry.knee_angle as f64,
+                command,
+            });
+        }
+        let phi_eq = human::equilibrium_for(&p, m.knee[0], m.knee[1], m.knee[2]);
+        let u = Input { omega_cmd: command, phi_eq, dphi_eq: m.knee[1] };
+        s = p.step(&drive, &s, &u, ts, 5);
+        if !s.phi_r.is_finite() || s.phi_r.abs() > 1e3 {
+            stop.get_or_insert(Stop { t, reason: "the simulated plant diverged".into() });
+            break;
+        }
+    }
+    Run { subject, metrics, samples, stop }
+}
+
+/// Segment angles of the synthesised IMUs: the thigh follows the hip curve,
+/// the shank the true knee φ_h, the foot the ankle curve.
+fn segment_pose(m: &MotionSample, s: &State) -> SegmentPose {
+    let thigh = -m.hip[0];
+    let shank = thigh + s.phi_h;
+    let foot = shank - m.ankle[0];
+    let (dthigh, dshank) = (-m.hip[1], -m.hip[1] + s.dphi_h);
+    SegmentPose { angle: [thigh, shank, foot], rate: [dthigh, dshank, dshank - m.ankle[1]] }
+}

@@ -1,0 +1,166 @@
+//! The wearer's intended motion for the paper's two experiments (Sec. IV):
+//! treadmill gait at 2 km/h from the normative curves of [`crate::human`],
+//! and free sagittal movements with a random mode sequence.
+
+use crate::human;
+use crate::rng::Rng;
+
+/// What the wearer does at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MotionSample {
+    /// Intended knee flexion, its rate and acceleration [rad, rad/s, rad/s²].
+    pub knee: [f64; 3],
+    /// Hip flexion and its rate (moves the thigh IMU).
+    pub hip: [f64; 2],
+    /// Ankle dorsiflexion and its rate (moves the foot IMU).
+    pub ankle: [f64; 2],
+    /// The true Markov mode (gait: the sub-phase of the cycle).
+    pub mode: usize,
+}
+
+/// Gait: strides of `period` ± `variability` (1σ, relative), phases from the cycle.
+#[derive(Debug, Clone)]
+pub struct Gait {
+    rng: Rng,
+    mean_period: f64,
+    variability: f64,
+    stride_start: f64,
+    period: f64,
+}
+
+/// The VerySlow class of Schwartz 2008 walks at about 0.71 strides/s; at
+/// 2 km/h (0.56 m/s) with a 0.78 m stride that is a 1.4 s cycle.
+pub const GAIT_PERIOD_S: f64 = 1.4;
+
+impl Gait {
+    pub fn new(rng: Rng, mean_period: f64, variability: f64) -> Self {
+        Self { rng, mean_period, variability, stride_start: 0.0, period: mean_period }
+    }
+
+    pub fn sample(&mut self, t: f64) -> MotionSample {
+        while t >= self.stride_start + self.period {
+            self.stride_start += self.period;
+            let z = self.rng.normal().clamp(-3.0, 3.0);
+            self.period = self.mean_period * (1.0 + self.variability * z);
+        }
+        let (x, p) = ((t - self.stride_start) / self.period, self.period);
+        let (hip, dhip) = human::hip_flexion(x);
+        let (ankle, dankle) = human::ankle_dorsiflexion(x);
+        MotionSample {
+            knee: [human::knee_flexion(x), human::knee_flexion_rate(x) / p, human::knee_flexion_accel(x) / (p * p)],
+            hip: [hip, dhip / p],
+            ankle: [ankle, dankle / p],
+            mode: human::true_phase(x),
+        }
+    }
+}
+
+/// Free movements, seated (thigh horizontal): the knee swings as a sum of
+/// sinusoids of random frequency (0.1–0.8 Hz) and phase, scaled so that
+/// the sum of the components' peak rates is `max_rate` (1.57 rad/s, the
+/// joint speed the paper compares with) and their amplitudes stay within
+/// 0.6 rad of 1.2 rad flexion. The mode jumps each control tick with the
+/// artifact's chain.
+#[derive(Debug, Clone)]
+pub struct Free {
+    rng: Rng,
+    components: [(f64, f64, f64); 4],
+    chain: Vec<Vec<f64>>,
+    mode: usize,
+}
+
+impl Free {
+    pub fn new(mut rng: Rng, max_rate: f64, chain: Vec<Vec<f64>>) -> Self {
+        let mut components = [(0.0, 0.0, 0.0); 4];
+        for c in components.iter_mut() {
+            let f = 0.1 + 0.7 * rng.uniform();
+            *c = (1.0, f, 2.0 * std::f64::consts::PI * rng.uniform());
+        }
+        let rate: f64 = components.iter().map(|c| 2.0 * std::f64::consts::PI * c.1).sum();
+        let amplitude = (max_rate / rate).min(0.6 / components.len() as f64);
+        for c in components.iter_mut() {
+            c.0 = amplitude;
+        }
+        Self { rng, components, chain, mode: 0 }
+    }
+
+    pub fn sample(&mut self, t: f64) -> MotionSample {
+        let mut knee = [1.2, 0.0, 0.0];
+        for &(a, f, ph) in &self.components {
+            let w = 2.0 * std::f64::consts::PI * f;
+            knee[0] += a * (w * t + ph).sin();
+            knee[1] += a * w * (w * t + ph).cos();
+            knee[2] -= a * w * w * (w * t + ph).sin();
+        }
+        let current = self.mode;
+        // Jump for the next tick (θ_{k+1} drawn from row θ_k of the chain).
+        let u = self.rng.uniform();
+        let mut acc = 0.0;
+        for (b, p) in self.chain[self.mode].iter().enumerate() {
+            acc += p;
+            if u < acc {
+                self.mode = b;
+                break;
+            }
+        }
+        MotionSample { knee, hip: [std::f64::consts::FRAC_PI_2, 0.0], ankle: [0.0, 0.0], mode: current }
+    }
+}
+
+/// Either experiment.
+#[derive(Debug, Clone)]
+pub enum Motion {
+    Gait(Gait),
+    Free(Free),
+}
+
+impl Motion {
+    pub fn sample(&mut self, t: f64) -> MotionSample {
+        match self {
+            Motion::Gait(g) => g.sample(t),
+            Motion::Free(f) => f.sample(t),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn free_motion_respects_its_rate_bound_and_visits_every_mode_uniformly() {
+        let chain = vec![vec![0.2; 5]; 5];
+        let mut f = Free::new(Rng::new(5), 1.57, chain);
+        let mut visits = [0usize; 5];
+        let n = 100_000;
+        for k in 0..n {
+            let s = f.sample(k as f64 * 0.005);
+            assert!(s.knee[1].abs() <= 1.57 + 1e-9);
+            assert!((0.6..=1.8).contains(&s.knee[0]));
+            visits[s.mode] += 1;
+        }
+        for v in visits {
+            assert!((v as f64 / n as f64 - 0.2).abs() < 0.01, "{visits:?}");
+        }
+    }
+
+    #[test]
+    fn gait_strides_vary_around_the_mean_period_and_phases_run_in_order() {
+        let mut g = Gait::new(Rng::new(2), 1.4, 0.03);
+        let mut heel_strikes = Vec::new();
+        let mut last = 4;
+        for k in 0..(60.0 / 0.005) as usize {
+            let t = k as f64 * 0.005;
+            let s = g.sample(t);
+            if s.mode == 0 && last == 4 {
+                heel_strikes.push(t);
+            }
+            assert!(s.mode == last || s.mode == (last + 1) % 5, "{last} → {}", s.mode);
+            last = s.mode;
+        }
+        let periods: Vec<f64> = heel_strikes.windows(2).map(|w| w[1] - w[0]).collect();
+        let mean = periods.iter().sum::<f64>() / periods.len() as f64;
+        assert!((mean - 1.4).abs() < 0.03, "mean stride {mean}");
+        assert!(periods.iter().any(|&p| (p - 1.4).abs() > 0.01), "strides must vary");
+    }
+}

@@ -1,0 +1,253 @@
+//! Sensor synthesis: what the runtime would read on hardware, made from the
+//! world's true kinematics.
+//!
+//! - IMUs on thigh, shank and foot. Sagittal-plane kinematics, world frame x
+//!   forward, z up, every segment rotated about the medio-lateral axis +y
+//!   (the artifact's joint axis). The thigh hangs from a fixed hip (treadmill
+//!   walking with the pelvis held still: the vertical pelvis excursion of
+//!   slow gait, ~2 cm, is left out), the shank from the knee, the foot from
+//!   the ankle. Gyro: the segment's rate plus a constant bias and white noise.
+//!   Accelerometer: specific force `R(a)ᵀ (p̈ + g e_z)` of the mount point,
+//!   with `p̈` the second difference of its position (one tick late, 5 ms)
+//!   plus white noise. Samples at the artifact's IMU rate.
+//! - F/T: the true interaction torque on the knee axis plus the residual
+//!   offset left after taring and white noise.
+//! - Encoders: motor and link angles quantised to their counts; velocities
+//!   with white noise (the EPOS velocity estimate and the link encoder's
+//!   differentiated angle).
+
+use crate::plant::{Physics, State};
+use crate::rng::Rng;
+use exo_runtime::tick::{DriveSample, ForceTorqueSample, ImuSample, LegInputs, IMUS};
+
+/// Segment angles about +y [rad] and their rates [rad/s]: thigh, shank, foot.
+/// A segment at angle 0 hangs straight down (the foot points forward); a
+/// positive angle swings its distal end backward. So thigh = −hip flexion,
+/// shank = thigh + knee flexion, foot = shank − ankle dorsiflexion.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SegmentPose {
+    pub angle: [f64; IMUS],
+    pub rate: [f64; IMUS],
+}
+
+/// Lengths and mount points [m] (adult of 1.75 m: Winter's segment ratios).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geometry {
+    pub thigh_length: f64,
+    pub shank_length: f64,
+    /// Distance of each IMU from its segment's proximal joint along the segment.
+    pub mount: [f64; IMUS],
+}
+
+impl Default for Geometry {
+    fn default() -> Self {
+        Self { thigh_length: 0.43, shank_length: 0.43, mount: [0.2, 0.2, 0.1] }
+    }
+}
+
+/// Noise and resolution of the sensors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorConfig {
+    /// Gyro white noise and the spread of its constant bias [rad/s, 1σ].
+    pub gyro_noise: f64,
+    pub gyro_bias: f64,
+    /// Accelerometer white noise [m/s², 1σ].
+    pub acc_noise: f64,
+    /// F/T white noise and the spread of the offset left after taring [Nm, 1σ].
+    pub ft_noise: f64,
+    pub ft_offset: f64,
+    /// Encoder counts per revolution: motor (at the motor) and link.
+    pub motor_counts: f64,
+    pub link_counts: f64,
+    /// Velocity noise [rad/s, 1σ]: motor (at the motor) and link.
+    pub motor_velocity_noise: f64,
+    pub link_velocity_noise: f64,
+}
+
+impl SensorConfig {
+    /// Typical research-grade sensors: MEMS IMU (0.6 °/s noise), a 6-axis
+    /// F/T cell tared at start, 4096-line quadrature motor encoder, 14-bit
+    /// absolute link encoder.
+    pub const fn typical() -> Self {
+        Self {
+            gyro_noise: 0.01,
+            gyro_bias: 0.01,
+            acc_noise: 0.05,
+            ft_noise: 0.1,
+            ft_offset: 0.05,
+            motor_counts: 16384.0,
+            link_counts: 16384.0,
+            motor_velocity_noise: 0.5,
+            link_velocity_noise: 0.01,
+        }
+    }
+
+    /// Perfect sensors (for tests that isolate the controller).
+    pub const fn ideal() -> Self {
+        Self {
+            gyro_noise: 0.0,
+            gyro_bias: 0.0,
+            acc_noise: 0.0,
+            ft_noise: 0.0,
+            ft_offset: 0.0,
+            motor_counts: 0.0,
+            link_counts: 0.0,
+            motor_velocity_noise: 0.0,
+            link_velocity_noise: 0.0,
+        }
+    }
+}
+
+const GRAVITY: f64 = 9.81;
+
+/// Positions (x, z) of the three IMU mounts for a pose.
+pub fn mount_positions(geo: &Geometry, angle: &[f64; IMUS]) -> [[f64; 2]; IMUS] {
+    // Down the segment: R_y(a)(0,0,−1) = (−sin a, −cos a); forward along the foot: (cos a, −sin a).
+    let down = |a: f64| [-a.sin(), -a.cos()];
+    let (t, s) = (down(angle[0]), down(angle[1]));
+    let knee = [geo.thigh_length * t[0], geo.thigh_length * t[1]];
+    let ankle = [knee[0] + geo.shank_length * s[0], knee[1] + geo.shank_length * s[1]];
+    let foot = [angle[2].cos(), -angle[2].sin()];
+    [
+        [geo.mount[0] * t[0], geo.mount[0] * t[1]],
+        [knee[0] + geo.mount[1] * s[0], knee[1] + geo.mount[1] * s[1]],
+        [ankle[0] + geo.mount[2] * foot[0], ankle[1] + geo.mount[2] * foot[1]],
+    ]
+}
+
+/// Accelerometer reading (sensor frame) of a segment at angle `a` whose
+/// mount accelerates by `acc` (x, z) in the world.
+pub fn specific_force(a: f64, acc: [f64; 2]) -> [f64; 3] {
+    let (fx, fz) = (acc[0], acc[1] + GRAVITY);
+    let (c, s) = (a.cos(), a.sin());
+    [c * fx - s * fz, 0.0, s * fx + c * fz]
+}
+
+/// The sensors of one leg: constant biases and offsets drawn once, the
+/// position history for accelerations, and the IMU sample clock.
+#[derive(Debug, Clone)]
+pub struct Sensors {
+    cfg: SensorConfig,
+    geo: Geometry,
+    rng: Rng,
+    gyro_bias: [[f64; 3]; IMUS],
+    ft_offset: f64,
+    history: [Option<[[f64; 2]; IMUS]>; 2],
+    imu_period_us: u64,
+    next_imu_us: u64,
+}
+
+impl Sensors {
+    pub fn new(cfg: SensorConfig, geo: Geometry, imu_rate_hz: f64, mut rng: Rng) -> Self {
+        let mut bias = [[0.0; 3]; IMUS];
+        for b in bias.iter_mut().flatten() {
+            *b = cfg.gyro_bias * rng.normal();
+        }
+        let ft_offset = cfg.ft_offset * rng.normal();
+        let imu_period_us = (1e6 / imu_rate_hz.max(1.0)).round() as u64;
+        Self { cfg, geo, rng, gyro_bias: bias, ft_offset, history: [None, None], imu_period_us, next_imu_us: 0 }
+    }
+
+    fn quantise(x: f64, counts: f64) -> f64 {
+        if counts > 0.0 {
+            let q = 2.0 * std::f64::consts::PI / counts;
+            (x / q).round() * q
+        } else {
+            x
+        }
+    }
+
+    /// Read every sensor at `now_us` (one control tick of `dt` after the last read).
+    pub fn read(&mut self, now_us: u64, dt: f64, p: &Physics, s: &State, pose: &SegmentPose) -> LegInputs {
+        let positions = mount_positions(&self.geo, &pose.angle);
+        let acc = match self.history {
+            [Some(p1), Some(p2)] => {
+                let mut a = [[0.0; 2]; IMUS];
+                for i in 0..IMUS {
+                    for j in 0..2 {
+                        a[i][j] = (positions[i][j] - 2.0 * p1[i][j] + p2[i][j]) / (dt * dt);
+                    }
+                }
+                a
+            }
+            _ => [[0.0; 2]; IMUS],
+        };
+        self.history = [Some(positions), self.history[0]];
+        let mut imu = [None; IMUS];
+        if now_us >= self.next_imu_us {
+            self.next_imu_us = now_us + self.imu_period_us;
+            for (i, slot) in imu.iter_mut().enumerate() {
+                let f = specific_force(pose.angle[i], acc[i]);
+                let mut gyro = [0.0f32; 3];
+                let mut accel = [0.0f32; 3];
+                for k in 0..3 {
+                    let rate = if k == 1 { pose.rate[i] } else { 0.0 };
+                    gyro[k] = (rate + self.gyro_bias[i][k] + self.cfg.gyro_noise * self.rng.normal()) as f32;
+                    accel[k] = (f[k] + self.cfg.acc_noise * self.rng.normal()) as f32;
+                }
+                *slot = Some(ImuSample { t_us: now_us, gyro, acc: accel });
+            }
+        }
+        let tau_i = p.interaction_torque(s) + self.ft_offset + self.cfg.ft_noise * self.rng.normal();
+        let drive = DriveSample {
+            t_us: now_us,
+            motor_position: Self::quantise(p.n_r * s.phi_w, self.cfg.motor_counts) as f32,
+            motor_velocity: (p.n_r * s.dphi_w + self.cfg.motor_velocity_noise * self.rng.normal()) as f32,
+            link_angle: Self::quantise(s.phi_r, self.cfg.link_counts) as f32,
+            link_velocity: (s.dphi_r + self.cfg.link_velocity_noise * self.rng.normal()) as f32,
+            fault: false,
+        };
+        LegInputs { imu, force_torque: Some(ForceTorqueSample { t_us: now_us, tau_i: tau_i as f32 }), drive: Some(drive), mode: None }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use exo_runtime::estimator::{joint_angle, Quat};
+
+    #[test]
+    fn a_segment_at_rest_reads_gravity_along_its_own_axis() {
+        // Hanging straight: +9.81 on z. Tilted by a: gravity rotates into x.
+        assert_eq!(specific_force(0.0, [0.0, 0.0]), [0.0, 0.0, GRAVITY]);
+        let f = specific_force(0.3, [0.0, 0.0]);
+        assert!((f[0] + GRAVITY * 0.3f64.sin()).abs() < 1e-12 && (f[2] - GRAVITY * 0.3f64.cos()).abs() < 1e-12);
+        // Free fall reads nothing.
+        let f = specific_force(0.7, [0.0, -GRAVITY]);
+        assert!(f.iter().all(|v| v.abs() < 1e-12));
+    }
+
+    #[test]
+    fn the_runtime_reads_knee_flexion_from_the_synthesised_attitudes() {
+        // Quaternion of a rotation by a about +y; the runtime's joint angle
+        // of thigh → shank must be shank − thigh = knee flexion.
+        let q = |a: f64| -> Quat { [(a / 2.0).cos() as f32, 0.0, (a / 2.0).sin() as f32, 0.0] };
+        let (thigh, knee) = (-0.4, 0.9);
+        let angle = joint_angle(&q(thigh), &q(thigh + knee), &[0.0, 1.0, 0.0]);
+        assert!((angle as f64 - knee).abs() < 1e-6, "{angle}");
+    }
+
+    #[test]
+    fn mount_accelerations_of_a_uniformly_rotating_thigh_are_centripetal() {
+        // Thigh spinning at ω about the fixed hip: |p̈| = ω² r toward the hip.
+        let geo = Geometry::default();
+        let (w, dt) = (2.0, 1e-3);
+        let mut s = Sensors::new(SensorConfig::ideal(), geo, 1000.0, Rng::new(1));
+        let p = Physics { j_r: 1.0, b_r: 0.0, k_s: 1.0, j_w: 1.0, n_r: 1.0, k_a: 0.0, b_a: 0.0, k_h: 1.0, b_h: 1.0, j_h: 0.0 };
+        let mut last = None;
+        for k in 0..5u64 {
+            let a = w * k as f64 * dt;
+            let pose = SegmentPose { angle: [a, a, a], rate: [w, w, w] };
+            last = s.read(k * 1000, dt, &p, &State::default(), &pose).imu[0];
+        }
+        // The acceleration used at k = 4 is the second difference centred on k = 3.
+        let a = w * 3.0 * dt;
+        let centripetal = [w * w * geo.mount[0] * a.sin(), w * w * geo.mount[0] * a.cos()];
+        let expected = specific_force(4.0 * w * dt, centripetal);
+        let got = last.unwrap().acc;
+        for k in [0, 2] {
+            assert!((got[k] as f64 - expected[k]).abs() < 1e-3, "{got:?} vs {expected:?}");
+        }
+        assert_eq!(last.unwrap().gyro, [0.0, w as f32, 0.0]);
+    }
+}

@@ -1,0 +1,192 @@
+//! Figures of `exo-synth report`, drawn with plotters as SVG and PNG: the
+//! time course of one run per controller (the paper's Figs. 3–5: torques,
+//! velocities, command, mode sequence) and the per-phase bars of Table II.
+
+use crate::simulate::ControllerReport;
+use exo_sim::experiment::Sample;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::error::Error;
+use std::path::Path;
+
+type Result<T> = std::result::Result<T, Box<dyn Error>>;
+
+/// Where the text font comes from: plotters draws text with ab_glyph and
+/// needs a TrueType file (Debian: fonts-dejavu-core, installed by scripts/setup.sh).
+const FONT_CANDIDATES: [&str; 3] =
+    ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/dejavu/DejaVuSans.ttf", "/usr/share/fonts/TTF/DejaVuSans.ttf"];
+
+/// Register the font once; a clear error when none is installed.
+pub fn load_font() -> Result<()> {
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    if *DONE.get_or_init(|| {
+        FONT_CANDIDATES.iter().any(|p| {
+            std::fs::read(p).is_ok_and(|bytes| {
+                plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice())).is_ok()
+            })
+        })
+    }) {
+        Ok(())
+    } else {
+        Err(format!("no font for the plots: install fonts-dejavu-core (looked for {})", FONT_CANDIDATES.join(", ")).into())
+    }
+}
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(127, 127, 127),
+];
+
+fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !(lo < hi) {
+        return (lo.min(0.0) - 1.0)..(hi.max(0.0) + 1.0);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad)..(hi + pad)
+}
+
+type Series<'a> = (&'a str, &'a dyn Fn(&Sample) -> f64);
+
+fn panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, samples: &[Sample], title: &str, unit: &str, series: &[Series]) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let t = range(samples.iter().map(|s| s.t));
+    let y = range(series.iter().flat_map(|(_, f)| samples.iter().map(|s| f(s))));
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 16))
+        .margin(6)
+        .x_label_area_size(28)
+        .y_label_area_size(56)
+        .build_cartesian_2d(t, y)?;
+    chart.configure_mesh().x_desc("t [s]").y_desc(unit).light_line_style(WHITE.mix(0.0)).draw()?;
+    for (i, (label, f)) in series.iter().enumerate() {
+        let colour = COLOURS[i % COLOURS.len()];
+        chart
+            .draw_series(LineSeries::new(samples.iter().map(|s| (s.t, f(s))), colour.stroke_width(1)))?
+            .label(*label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
+}
+
+fn timeline<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, name: &str, samples: &[Sample]) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let areas = root.split_evenly((4, 1));
+    panel(
+        &areas[0],
+        samples,
+        &format!("{name}: torques"),
+        "Nm",
+        &[("τ_i", &|s| s.tau_i), ("τ_r", &|s| s.tau_r), ("τ_r desired", &|s| s.tau_r_desired)],
+    )?;
+    panel(&areas[1], samples, "knee velocities", "rad/s", &[("human φ̇_h", &|s| s.dphi_h), ("robot φ̇_r", &|s| s.dphi_r)])?;
+    panel(&areas[2], samples, "motor command", "rad/s", &[("ω command", &|s| s.command)])?;
+    panel(
+        &areas[3],
+        samples,
+        "Markov mode (0 = LR … 4 = TSW)",
+        "mode",
+        &[("true", &|s| s.true_mode as f64), ("used by the controller", &|s| s.mode as f64 + 0.1)],
+    )?;
+    root.present()?;
+    Ok(())
+}
+
+/// The time course of one run, as `stem.svg` and `stem.png`.
+pub fn write_timeline(dir: &Path, stem: &str, name: &str, samples: &[Sample]) -> Result<()> {
+    load_font()?;
+    timeline(SVGBackend::new(&dir.join(format!("{stem}.svg")), (1100, 1000)).into_drawing_area(), name, samples)?;
+    timeline(BitMapBackend::new(&dir.join(format!("{stem}.png")), (1100, 1000)).into_drawing_area(), name, samples)?;
+    Ok(())
+}
+
+fn bars<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    unit: &str,
+    controllers: &[(&str, &ControllerReport)],
+    value: &dyn Fn(&crate::simulate::PhaseRow) -> (f64, f64),
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let phases = controllers[0].1.phases.len();
+    let y = range(controllers.iter().flat_map(|(_, c)| {
+        c.phases.iter().flat_map(|p| {
+            let (m, s) = value(p);
+            [m - s, m + s, 0.0]
+        })
+    }));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-0.5..(phases as f64 - 0.5), y)?;
+    let names: Vec<String> = controllers[0].1.phases.iter().map(|p| p.phase.clone()).collect();
+    chart
+        .configure_mesh()
+        .x_labels(phases)
+        .x_label_formatter(&|x| names.get(x.round() as usize).filter(|_| (x - x.round()).abs() < 1e-6).cloned().unwrap_or_default())
+        .y_desc(unit)
+        .draw()?;
+    let width = 0.8 / controllers.len() as f64;
+    for (j, (name, c)) in controllers.iter().enumerate() {
+        let colour = COLOURS[j % COLOURS.len()];
+        let x0 = |i: usize| i as f64 - 0.4 + j as f64 * width;
+        chart
+            .draw_series(c.phases.iter().enumerate().map(|(i, p)| {
+                let (m, _) = value(p);
+                Rectangle::new([(x0(i), 0.0), (x0(i) + width * 0.9, m)], colour.filled())
+            }))?
+            .label(*name)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], colour.filled()));
+        chart.draw_series(c.phases.iter().enumerate().map(|(i, p)| {
+            let (m, s) = value(p);
+            ErrorBar::new_vertical(x0(i) + width * 0.45, m - s, m, m + s, BLACK.stroke_width(1), 6)
+        }))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Per-phase mean ± std bars of τ_i and Δφ for every controller.
+pub fn write_phase_bars(dir: &Path, controllers: &[(&str, &ControllerReport)]) -> Result<()> {
+    load_font()?;
+    let tau = |p: &crate::simulate::PhaseRow| (p.tau_i_mean, p.tau_i_std);
+    let dphi = |p: &crate::simulate::PhaseRow| (p.dphi_mean, p.dphi_std);
+    for (stem, title, unit, f) in [
+        ("phases_tau_i", "interaction torque τ_i per phase (mean ± std)", "Nm", &tau as &dyn Fn(&crate::simulate::PhaseRow) -> (f64, f64)),
+        ("phases_dphi", "misalignment Δφ = φ_r − φ_h per phase (mean ± std)", "rad", &dphi),
+    ] {
+        bars(SVGBackend::new(&dir.join(format!("{stem}.svg")), (1000, 600)).into_drawing_area(), title, unit, controllers, f)?;
+        bars(BitMapBackend::new(&dir.join(format!("{stem}.png")), (1000, 600)).into_drawing_area(), title, unit, controllers, f)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,514 @@
+//! `exo-synth simulate`: the paper's two experiments (Sec. IV) on the
+//! simulated world of exo-sim, for the Markovian controller, the PID
+//! baseline, two ablations and the motor switched off, per phase as in
+//! Table II, over one or many simulated subjects.
+
+use crate::artifact;
+use crate::design;
+use crate::params::{Chain, MethodSetting, MuSetting, MuWord, Subject, Uncertainty};
+use exo_runtime::control::ControllerKind;
+use exo_runtime::Gains;
+use exo_sim::experiment::{self, Actuation, Experiment, Setup, Stop};
+use exo_sim::metrics::Metrics;
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Table II of the paper: per phase (LR, MSt, TSt, ISW, TSW) the mean ± std
+/// of Δφ [rad] and τ_i [Nm], gait at 2 km/h, one subject, one minute.
+pub const PAPER_PID: [[f64; 4]; 5] = [
+    [-0.29, 0.07, -0.70, 1.30],
+    [-0.26, 0.12, 4.21, 0.85],
+    [-0.27, 0.06, -0.83, 3.50],
+    [-0.07, 0.08, -1.41, 1.3],
+    [-0.3, 0.02, 0.46, 0.12],
+];
+pub const PAPER_MARKOVIAN: [[f64; 4]; 5] = [
+    [-0.02, 0.05, -1.0, 0.90],
+    [-0.16, 0.03, -0.26, 1.16],
+    [-0.05, 0.15, -4.38, 1.20],
+    [0.13, 0.06, 0.15, 0.75],
+    [0.11, 0.01, -0.15, 0.25],
+];
+
+/// The bars for the gait protocol under mismatch.
+pub const BAR_TAU_I_MEAN: f64 = 0.5;
+pub const BAR_TAU_I_STD: f64 = 1.0;
+pub const BAR_DPHI_MEAN: f64 = 0.05;
+
+/// One controller of the comparison.
+pub struct Entry {
+    pub name: &'static str,
+    pub about: String,
+    pub gains: Gains,
+    pub actuation: Actuation,
+}
+
+/// The controllers to compare. With a parameter file the two ablations are
+/// synthesised from it; with an artifact only what it carries can run.
+pub fn lineup(gains: &Gains, subject: Option<&Subject>, notes: &mut Vec<String>) -> Vec<Entry> {
+    let mut out = vec![
+        Entry {
+            name: "markovian",
+            about: "the artifact: cascade of eq. (18) + Markovian inner loop".into(),
+            gains: gains.clone(),
+            actuation: Actuation::Runtime(ControllerKind::Markovian),
+        },
+        Entry {
+            name: "pid",
+            about: format!("PID on τ_i, kp {} ki {} kd {} ([baseline.pid])", gains.pid.kp, gains.pid.ki, gains.pid.kd),
+            gains: gains.clone(),
+            actuation: Actuation::Runtime(ControllerKind::Pid),
+        },
+    ];
+    match subject {
+        Some(s) => {
+            for (name, about, variant) in ablations(s) {
+                match design::compile(&variant) {
+                    Ok(d) => {
+                        let g = artifact::gains(&d);
+                        if g.modes.iter().zip(&gains.modes).all(|(a, b)| a.k == b.k) && g.modes.len() == gains.modes.len() {
+                            notes.push(format!(
+                                "{name}: the same gains as markovian (the file's design is already the nominal LQR), not run twice"
+                            ));
+                        } else {
+                            out.push(Entry {
+                                name,
+                                about: about.into(),
+                                gains: g,
+                                actuation: Actuation::Runtime(ControllerKind::Markovian),
+                            });
+                        }
+                    }
+                    Err(e) => notes.push(format!("{name}: not synthesised: {e}")),
+                }
+            }
+        }
+        None => notes.push("ablations need the parameter file (pass the .toml, not the .gains)".into()),
+    }
+    out.push(Entry {
+        name: "motor-off",
+        about: "zero motor command: the robot as a passive load".into(),
+        gains: gains.clone(),
+        actuation: Actuation::MotorOff,
+    });
+    out
+}
+
+/// The ablation designs: the same file with one ingredient taken away.
+fn ablations(s: &Subject) -> Vec<(&'static str, &'static str, Subject)> {
+    let mut nominal = s.clone();
+    nominal.robust.uncertainty = Uncertainty::None;
+    nominal.robust.method = MethodSetting::Lqr;
+    nominal.robust.mu = MuSetting::Word(MuWord::Inf);
+    let mut paper = s.clone();
+    paper.robust.method = MethodSetting::Rlqr;
+    paper.robust.mu = MuSetting::Word(MuWord::Auto);
+    let mut single = s.clone();
+    let n = s.human.k_h.len() as f64;
+    single.human.modes = vec!["ALL".into()];
+    single.human.k_h = vec![s.human.k_h.iter().sum::<f64>() / n];
+    single.human.b_h = vec![s.human.b_h.iter().sum::<f64>() / n];
+    single.chain = Chain::Matrix { p: vec![vec![1.0]] };
+    vec![
+        ("lqr-no-uncertainty", "ablation: MJLS LQR designed without the uncertainty model", nominal),
+        ("rlqr-paper", "the paper's R-LQR (Algorithm 3), μ = auto", paper),
+        ("single-mode", "ablation: one LQR for the mean human (no switching)", single),
+    ]
+}
+
+/// Figures of one controller on one subject.
+#[derive(Debug, Clone, Serialize)]
+pub struct PhaseRow {
+    pub phase: String,
+    pub samples: u64,
+    pub tau_i_mean: f64,
+    pub tau_i_std: f64,
+    pub dphi_mean: f64,
+    pub dphi_std: f64,
+    pub tau_i_rms: f64,
+    pub tau_i_peak: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct StopReport {
+    pub t_s: f64,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ControllerReport {
+    pub about: String,
+    /// Per phase; over many subjects, the mean over subjects of each figure.
+    pub phases: Vec<PhaseRow>,
+    pub tau_i_rms: f64,
+    pub tau_i_peak: f64,
+    pub knee_rmse_rad: f64,
+    pub phase_agreement: f64,
+    pub command_peak: f64,
+    pub tau_r_peak: f64,
+    /// Subjects whose run the supervisor stopped, and the first stop.
+    pub stopped_subjects: usize,
+    pub first_stop: Option<StopReport>,
+    /// Over many subjects: the 5 %, 50 % and 95 % points of each subject's
+    /// τ_i RMS.
+    pub tau_i_rms_distribution: Option<[f64; 3]>,
+}
+
+fn phase_rows(m: &Metrics, names: &[String]) -> Vec<PhaseRow> {
+    m.phases
+        .iter()
+        .enumerate()
+        .map(|(i, p)| PhaseRow {
+            phase: names.get(i).cloned().unwrap_or_else(|| format!("mode {i}")),
+            samples: p.tau_i.n,
+            tau_i_mean: p.tau_i.mean(),
+            tau_i_std: p.tau_i.std(),
+            dphi_mean: p.dphi.mean(),
+            dphi_std: p.dphi.std(),
+            tau_i_rms: p.tau_i.rms(),
+            tau_i_peak: p.tau_i.peak,
+        })
+        .collect()
+}
+
+fn quantiles(mut v: Vec<f64>) -> [f64; 3] {
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    [at(0.05), at(0.5), at(0.95)]
+}
+
+/// Summarise one controller's runs over all subjects.
+fn summarise(about: &str, runs: &[(Metrics, Option<Stop>)], names: &[String]) -> ControllerReport {
+    let per: Vec<Vec<PhaseRow>> = runs.iter().map(|(m, _)| phase_rows(m, names)).collect();
+    let n = runs.len() as f64;
+    let avg = |f: &dyn Fn(&PhaseRow) -> f64, i: usize| per.iter().map(|rows| f(&rows[i])).sum::<f64>() / n;
+    let phases = (0..per[0].len())
+        .map(|i| PhaseRow {
+            phase: per[0][i].phase.clone(),
+            samples: per.iter().map(|r| r[i].samples).sum(),
+            tau_i_mean: avg(&|r| r.tau_i_mean, i),
+            tau_i_std: avg(&|r| r.tau_i_std, i),
+            dphi_mean: avg(&|r| r.dphi_mean, i),
+            dphi_std: avg(&|r| r.dphi_std, i),
+            tau_i_rms: avg(&|r| r.tau_i_rms, i),
+            tau_i_peak: per.iter().map(|r| r[i].tau_i_peak).fold(0.0, f64::max),
+        })
+        .collect();
+    let mean_of = |f: &dyn Fn(&Metrics) -> f64| runs.iter().map(|(m, _)| f(m)).sum::<f64>() / n;
+    let first_stop = runs.iter().filter_map(|(_, s)| s.as_ref()).next().map(|s| StopReport { t_s: s.t, reason: s.reason.clone() });
+    ControllerReport {
+        about: about.into(),
+        phases,
+        tau_i_rms: mean_of(&|m| m.tau_i.rms()),
+        tau_i_peak: runs.iter().map(|(m, _)| m.tau_i.peak).fold(0.0, f64::max),
+        knee_rmse_rad: mean_of(&|m| m.knee_error.rms()),
+        phase_agreement: mean_of(&|m| m.phase_agreement.mean()),
+        command_peak: runs.iter().map(|(m, _)| m.command.peak).fold(0.0, f64::max),
+        tau_r_peak: runs.iter().map(|(m, _)| m.tau_r.peak).fold(0.0, f64::max),
+        stopped_subjects: runs.iter().filter(|(_, s)| s.is_some()).count(),
+        first_stop,
+        tau_i_rms_distribution: (runs.len() > 1).then(|| quantiles(runs.iter().map(|(m, _)| m.tau_i.rms()).collect())),
+    }
+}
+
+/// Everything `simulate` reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub experiment: &'static str,
+    pub seconds: f64,
+    pub seed: u64,
+    pub subjects: usize,
+    pub mismatch_human: f64,
+    pub mismatch_robot: f64,
+    /// In the order they were run.
+    pub order: Vec<&'static str>,
+    pub controllers: serde_json::Map<String, serde_json::Value>,
+    /// The same, in order, for the tables.
+    #[serde(skip)]
+    pub summaries: Vec<(&'static str, ControllerReport)>,
+    pub notes: Vec<String>,
+    pub bars: Vec<String>,
+    pub bars_met: bool,
+}
+
+/// Run every entry on `subjects` subjects (seeds `seed`, `seed + 1`, …), in
+/// parallel; `progress` is called after each finished run.
+pub fn simulate(
+    world: &Gains,
+    entries: &[Entry],
+    setup: &Setup,
+    subjects: usize,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<Vec<(Metrics, Option<Stop>)>> {
+    let jobs: Vec<(usize, u64)> = (0..entries.len()).flat_map(|e| (0..subjects as u64).map(move |s| (e, s))).collect();
+    let results: Vec<(usize, Metrics, Option<Stop>)> = jobs
+        .par_iter()
+        .map(|&(e, s)| {
+            let r =
+                experiment::run(world, &entries[e].gains, &Setup { seed: setup.seed + s, record: false, ..*setup }, entries[e].actuation);
+            progress();
+            (e, r.metrics, r.stop)
+        })
+        .collect();
+    let mut per: Vec<Vec<(Metrics, Option<Stop>)>> = vec![Vec::new(); entries.len()];
+    for (e, m, s) in results {
+        per[e].push((m, s));
+    }
+    per
+}
+
+pub fn report(entries: &[Entry], runs: &[Vec<(Metrics, Option<Stop>)>], setup: &Setup, subjects: usize, notes: Vec<String>) -> Report {
+    let names: Vec<String> = entries[0].gains.modes.iter().map(|m| m.name.to_string()).collect();
+    let mut controllers = serde_json::Map::new();
+    let mut summaries = Vec::new();
+    for (e, r) in entries.iter().zip(runs) {
+        let s = summarise(&e.about, r, &names);
+        controllers.insert(e.name.into(), serde_json::to_value(&s).expect("plain data serialises"));
+        summaries.push((e.name, s));
+    }
+    let (bars, bars_met) = check_bars(&summaries, setup.experiment);
+    Report {
+        experiment: match setup.experiment {
+            Experiment::Gait => "gait",
+            Experiment::Free => "free",
+        },
+        seconds: setup.seconds,
+        seed: setup.seed,
+        subjects,
+        mismatch_human: setup.mismatch.human,
+        mismatch_robot: setup.mismatch.robot,
+        order: entries.iter().map(|e| e.name).collect(),
+        controllers,
+        summaries,
+        notes,
+        bars,
+        bars_met,
+    }
+}
+
+/// The bars, phase by phase, for the Markovian controller.
+fn check_bars(s: &[(&str, ControllerReport)], experiment: Experiment) -> (Vec<String>, bool) {
+    let get = |name: &str| s.iter().find(|(n, _)| *n == name).map(|(_, r)| r);
+    let (Some(m), Some(pid)) = (get("markovian"), get("pid")) else { return (vec![], false) };
+    let mut lines = Vec::new();
+    let mut ok = m.stopped_subjects == 0;
+    if m.stopped_subjects > 0 {
+        lines.push(format!("FAIL the supervisor stopped {} run(s)", m.stopped_subjects));
+    }
+    for (row, p) in m.phases.iter().zip(&pid.phases) {
+        let checks = [
+            (row.tau_i_mean.abs() <= BAR_TAU_I_MEAN, format!("|mean τ_i| {:.2} ≤ {BAR_TAU_I_MEAN}", row.tau_i_mean.abs())),
+            (row.tau_i_std <= BAR_TAU_I_STD, format!("std τ_i {:.2} ≤ {BAR_TAU_I_STD}", row.tau_i_std)),
+            (row.dphi_mean.abs() <= BAR_DPHI_MEAN, format!("|mean Δφ| {:.3} ≤ {BAR_DPHI_MEAN}", row.dphi_mean.abs())),
+            (row.tau_i_rms < p.tau_i_rms, format!("τ_i RMS {:.2} < PID {:.2}", row.tau_i_rms, p.tau_i_rms)),
+        ];
+        for (pass, text) in checks {
+            ok &= pass;
+            lines.push(format!("{} {:4} {text}", if pass { "pass" } else { "FAIL" }, row.phase));
+        }
+    }
+    if experiment == Experiment::Free {
+        lines.insert(0, "(the bars are stated for the gait protocol; shown here for reference)".into());
+    }
+    (lines, ok)
+}
+
+/// The human-readable tables, each controller beside the paper's Table II.
+pub fn render(r: &Report) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "Experiment {}: {} s per run, {} subject(s) from seed {}, mismatch ±{:.0} % human, ±{:.0} % robot",
+        r.experiment,
+        r.seconds,
+        r.subjects,
+        r.seed,
+        100.0 * r.mismatch_human,
+        100.0 * r.mismatch_robot
+    );
+    for (name, c) in &r.summaries {
+        let paper = match (*name, r.experiment) {
+            ("pid", "gait") => Some(("paper PID", PAPER_PID)),
+            ("motor-off", _) | (_, "free") => None,
+            _ => Some(("paper Markovian", PAPER_MARKOVIAN)),
+        };
+        let _ = writeln!(out, "\n{name}: {}", c.about);
+        let _ = write!(out, "  phase   τ_i [Nm]        Δφ [rad]          τ_i RMS  peak");
+        if let Some((label, _)) = paper {
+            let _ = write!(out, "   | {label}: τ_i, Δφ");
+        }
+        let _ = writeln!(out);
+        for (i, p) in c.phases.iter().enumerate() {
+            let _ = write!(
+                out,
+                "  {:6} {:6.2} ± {:5.2}   {:7.3} ± {:5.3}   {:6.2} {:6.1}",
+                p.phase, p.tau_i_mean, p.tau_i_std, p.dphi_mean, p.dphi_std, p.tau_i_rms, p.tau_i_peak
+            );
+            if let Some((_, t)) = paper.filter(|_| i < 5) {
+                let _ = write!(out, "   | {:5.2} ± {:4.2}, {:5.2} ± {:4.2}", t[i][2], t[i][3], t[i][0], t[i][1]);
+            }
+            let _ = writeln!(out);
+        }
+        let _ = write!(
+            out,
+            "  τ_i RMS {:.2} Nm, peak {:.1} Nm; knee estimate RMSE {:.3} rad; phase agreement {:.1} %; peak |command| {:.0} rad/s, peak |τ_r| {:.0} Nm",
+            c.tau_i_rms,
+            c.tau_i_peak,
+            c.knee_rmse_rad,
+            100.0 * c.phase_agreement,
+            c.command_peak,
+            c.tau_r_peak
+        );
+        if let Some(d) = c.tau_i_rms_distribution {
+            let _ = write!(out, "; τ_i RMS over subjects 5/50/95 %: {:.2} / {:.2} / {:.2}", d[0], d[1], d[2]);
+        }
+        let _ = writeln!(out);
+        if let Some(s) = &c.first_stop {
+            let _ = writeln!(out, "  STOPPED by the supervisor in {} run(s), first at {:.2} s: {}", c.stopped_subjects, s.t_s, s.reason);
+        }
+    }
+    for n in &r.notes {
+        let _ = writeln!(out, "\nnote: {n}");
+    }
+    let _ = writeln!(out, "\nBars (gait, Markovian): {}", if r.bars_met { "all met" } else { "NOT all met" });
+    for b in &r.bars {
+        let _ = writeln!(out, "  {b}");
+    }
+    out
+}
+
+/// One point of the PID search.
+pub struct PidPoint {
+    pub gains: [f32; 3],
+    pub tau_i_rms: f64,
+    pub stop: Option<Stop>,
+}
+
+/// A reproducible grid search of the PID baseline's gains on the gait
+/// protocol (seed 1, the nominal mismatch draw): minimise τ_i RMS over runs
+/// the supervisor did not stop. Returns every point, best first.
+pub fn tune_pid(gains: &Gains, setup: &Setup) -> Vec<PidPoint> {
+    let mut grid = Vec::new();
+    for kp in [1.0f32, 4.0, 16.0, 64.0, 128.0, 256.0, 512.0, 1024.0, 2048.0, 4096.0] {
+        for ki in [0.0f32, 10.0, 100.0, 1000.0, 5000.0] {
+            for kd in [0.0f32, 0.5, 2.0, 8.0, 32.0] {
+                grid.push([kp, ki, kd]);
+            }
+        }
+    }
+    let mut scored: Vec<PidPoint> = grid
+        .par_iter()
+        .map(|&[kp, ki, kd]| {
+            let mut g = gains.clone();
+            g.pid.kp = kp;
+            g.pid.ki = ki;
+            g.pid.kd = kd;
+            let r = experiment::run(gains, &g, setup, Actuation::Runtime(ControllerKind::Pid));
+            PidPoint { gains: [kp, ki, kd], tau_i_rms: r.metrics.tau_i.rms(), stop: r.stop }
+        })
+        .collect();
+    // Runs that finished first (by τ_i RMS), then stopped ones, latest stop first.
+    let stop_time = |p: &PidPoint| p.stop.as_ref().map_or(f64::INFINITY, |s| s.t);
+    scored.sort_by(|a, b| stop_time(b).total_cmp(&stop_time(a)).then(a.tau_i_rms.total_cmp(&b.tau_i_rms)));
+    scored
+}
+
+/// The PID search as a table, best first, with the TOML to paste.
+pub fn render_pid_search(scored: &[PidPoint], setup: &Setup) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "PID search: {} points (kp × ki × kd grid), gait, {} s, seed {}, mismatch ±{:.0} % / ±{:.0} %; objective τ_i RMS, runs the supervisor stopped ranked last",
+        scored.len(),
+        setup.seconds,
+        setup.seed,
+        100.0 * setup.mismatch.human,
+        100.0 * setup.mismatch.robot
+    );
+    let _ = writeln!(out, "   kp      ki      kd     τ_i RMS [Nm]");
+    for p in scored.iter().take(12) {
+        let [kp, ki, kd] = p.gains;
+        let stop = p.stop.as_ref().map_or(String::new(), |s| format!("  stopped at {:.2} s: {}", s.t, s.reason));
+        let _ = writeln!(out, "  {kp:6.1} {ki:7.1} {kd:6.2}   {:8.3}{stop}", p.tau_i_rms);
+    }
+    if let Some(best) = scored.first() {
+        let [kp, ki, kd] = best.gains;
+        if best.stop.is_some() {
+            let _ = writeln!(out, "\nno PID on the grid ran without a supervisor stop; the one that lasted longest:");
+        }
+        let _ = writeln!(out, "\n[baseline.pid]\nkp = {kp:?}\nki = {ki:?}\nkd = {kd:?}");
+    }
+    out
+}
+
+/// The report folder's README: how it was made, the tables in Markdown
+/// beside the paper's Table II, the bars, and the figures.
+pub fn markdown(r: &Report, source: &str, figures: &[String]) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(out, "# Simulated {} experiment: {source}\n", r.experiment);
+    let _ = writeln!(
+        out,
+        "{} s per run, {} subject(s) from seed {}, mismatch ±{:.0} % human / ±{:.0} % robot. Figures after a 3 s warm-up, per true phase. Regenerate with `exo-synth report {source} --experiment {} --seconds {} --seed {} --subjects {} --out DIR`.\n",
+        r.seconds,
+        r.subjects,
+        r.seed,
+        100.0 * r.mismatch_human,
+        100.0 * r.mismatch_robot,
+        r.experiment,
+        r.seconds,
+        r.seed,
+        r.subjects
+    );
+    for (name, c) in &r.summaries {
+        let _ = writeln!(out, "## {name}\n\n{}\n", c.about);
+        let paper = match (*name, r.experiment) {
+            ("pid", "gait") => Some(PAPER_PID),
+            ("motor-off", _) | (_, "free") => None,
+            _ => Some(PAPER_MARKOVIAN),
+        };
+        let _ = writeln!(
+            out,
+            "| phase | τ_i [Nm] | Δφ [rad] | τ_i RMS | τ_i peak |{}",
+            if paper.is_some() { " paper τ_i | paper Δφ |" } else { "" }
+        );
+        let _ = writeln!(out, "|---|---|---|---|---|{}", if paper.is_some() { "---|---|" } else { "" });
+        for (i, p) in c.phases.iter().enumerate() {
+            let _ = write!(
+                out,
+                "| {} | {:.2} ± {:.2} | {:.3} ± {:.3} | {:.2} | {:.1} |",
+                p.phase, p.tau_i_mean, p.tau_i_std, p.dphi_mean, p.dphi_std, p.tau_i_rms, p.tau_i_peak
+            );
+            if let Some(t) = paper.filter(|_| i < 5) {
+                let _ = write!(out, " {:.2} ± {:.2} | {:.2} ± {:.2} |", t[i][2], t[i][3], t[i][0], t[i][1]);
+            }
+            let _ = writeln!(out);
+        }
+        let _ = writeln!(
+            out,
+            "\nτ_i RMS {:.2} Nm, peak {:.1} Nm; knee estimate RMSE {:.3} rad; phase agreement {:.1} %.{}\n",
+            c.tau_i_rms,
+            c.tau_i_peak,
+            c.knee_rmse_rad,
+            100.0 * c.phase_agreement,
+            c.first_stop.as_ref().map_or(String::new(), |s| format!(
+                " **Stopped by the supervisor** in {} run(s), first at {:.2} s: {}.",
+                c.stopped_subjects, s.t_s, s.reason
+            ))
+        );
+    }
+    let _ = writeln!(out, "## Bars (gait, Markovian): {}\n", if r.bars_met { "all met" } else { "NOT all met" });
+    for b in &r.bars {
+        let _ = writeln!(out, "- {b}");
+    }
+    for n in &r.notes {
+        let _ = writeln!(out, "\nNote: {n}");
+    }
+    let _ = writeln!(out, "\n## Figures\n");
+    for f in figures {
+        let _ = writeln!(out, "![{f}]({f}.png) ([SVG]({f}.svg))\n");
+    }
+    out
+}
