@@ -189,8 +189,15 @@ impl Leg {
             self.last_ft.map(|s| s.t_us),
             self.last_drive.map(|s| s.t_us),
         ];
-        let sup_inputs =
-            supervisor::Inputs { now_us, last_sample_us: stamps, measured, gait_stuck: gait.stuck, drive_fault: drive.fault, start, reset };
+        let sup_inputs = supervisor::Inputs {
+            now_us,
+            last_sample_us: stamps,
+            measured,
+            gait_stuck: gait.stuck && inputs.mode.is_none(),
+            drive_fault: drive.fault,
+            start,
+            reset,
+        };
         debug_assert_eq!(stamps.len(), Source::COUNT);
         let decision = self.supervisor.step(&g.limits, &sup_inputs, control.command);
         if decision.state != State::Running {

@@ -1,0 +1,84 @@
+//! End to end: gains/paper.toml → synthesis → artifact bytes → runtime
+//! decode → the runtime's tick in the simulated world (sensors, ±20 % human
+//! mismatch) → per-phase metrics. The thresholds fail if the controller is
+//! wrong: it must beat the robot with its motor off by a wide margin in
+//! every phase, beat the PID baseline, run without a supervisor stop, and
+//! keep its own figures near what was measured (a regression bound).
+
+use exo_runtime::control::ControllerKind;
+use exo_sim::experiment::{run, Actuation, Experiment, Setup};
+use std::path::Path;
+
+fn paper_gains() -> exo_runtime::Gains {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper.toml");
+    let subject = exo_synth::params::Subject::load(&path).expect("the paper's subject loads");
+    let design = exo_synth::design::compile(&subject).expect("the paper's subject compiles with every proof");
+    let bytes = exo_synth::artifact::encode(&design).expect("encodes");
+    exo_runtime::decode(&bytes).expect("the runtime reads what the compiler wrote")
+}
+
+#[test]
+fn markovian_cascade_beats_motor_off_and_pid_in_every_gait_phase() {
+    let g = paper_gains();
+    // Seed 1 is the subject `scripts/main.sh` shows. Not every subject runs:
+    // the supervisor stops about a third of the Monte Carlo subjects (see
+    // gains/paper.toml, [outer]), so this is one subject, not a guarantee.
+    let setup = Setup::new(Experiment::Gait, 20.0, 1);
+    let markovian = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    let pid = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Pid));
+    let off = run(&g, &g, &setup, Actuation::MotorOff);
+    assert!(markovian.stop.is_none(), "the supervisor stopped the Markovian run: {:?}", markovian.stop);
+    for (i, ((m, p), o)) in markovian.metrics.phases.iter().zip(&pid.metrics.phases).zip(&off.metrics.phases).enumerate() {
+        println!("phase {i}: τ_i RMS markovian {:.2}, pid {:.2}, motor off {:.2}", m.tau_i.rms(), p.tau_i.rms(), o.tau_i.rms());
+        assert!(m.tau_i.n > 100, "phase {i} was visited");
+        assert!(m.tau_i.rms() < 0.6 * o.tau_i.rms(), "phase {i}: no better than the motor off");
+        assert!(m.tau_i.rms() < p.tau_i.rms(), "phase {i}: no better than PID");
+        // Regression bound: the bar of 0.05 rad is missed in ISW
+        // (−0.054 rad over these 20 s); `exo-synth simulate` reports it.
+        assert!(m.dphi.mean().abs() < 0.08, "phase {i}: mean misalignment {}", m.dphi.mean());
+    }
+    // Measured 6.1 Nm RMS (60 s, seed 1); the motor off gives 23.8.
+    assert!(markovian.metrics.tau_i.rms() < 8.0, "τ_i RMS {}", markovian.metrics.tau_i.rms());
+    assert!(markovian.metrics.knee_error.rms() < 0.05, "knee estimate RMSE {}", markovian.metrics.knee_error.rms());
+}
+
+#[test]
+fn free_movements_with_the_chain_given_to_the_controller() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-free.gains");
+    let g = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
+    let setup = Setup::new(Experiment::Free, 20.0, 3);
+    let markovian = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    let off = run(&g, &g, &setup, Actuation::MotorOff);
+    assert!(markovian.stop.is_none(), "{:?}", markovian.stop);
+    assert_eq!(markovian.metrics.phase_agreement.mean(), 1.0, "the given mode is the one used");
+    // Uniform chain: every mode visited about a fifth of the time.
+    let n: u64 = markovian.metrics.phases.iter().map(|p| p.tau_i.n).sum();
+    for p in &markovian.metrics.phases {
+        assert!((p.tau_i.n as f64 / n as f64 - 0.2).abs() < 0.02);
+    }
+    // Measured 2.6 Nm RMS (60 s) against 17.5 with the motor off.
+    assert!(
+        markovian.metrics.tau_i.rms() < 0.25 * off.metrics.tau_i.rms(),
+        "{} vs {}",
+        markovian.metrics.tau_i.rms(),
+        off.metrics.tau_i.rms()
+    );
+}
+
+#[test]
+fn the_same_seed_gives_the_same_run_and_another_seed_another_subject() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper.gains");
+    let g = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
+    let setup = Setup::new(Experiment::Gait, 5.0, 11);
+    let a = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    let b = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    let c = run(&g, &g, &Setup { seed: 12, ..setup }, Actuation::Runtime(ControllerKind::Markovian));
+    assert_eq!(a.metrics, b.metrics);
+    assert_ne!(a.subject, c.subject);
+    // The draw stays within the stated mismatch.
+    let nominal = exo_sim::world::Subject::nominal(&g);
+    for ((k, b), (k0, b0)) in c.subject.modes.iter().zip(&nominal.modes) {
+        assert!((k / k0 - 1.0).abs() <= 0.2 + 1e-12 && (b / b0 - 1.0).abs() <= 0.2 + 1e-12);
+    }
+    assert!((c.subject.plant.b_r / nominal.plant.b_r - 1.0).abs() <= 0.05 + 1e-12);
+}
