@@ -61,7 +61,7 @@ where
     DB::ErrorType: 'static,
 {
     let t = range(samples.iter().map(|s| s.t));
-    let y = range(series.iter().flat_map(|(_, f)| samples.iter().map(|s| f(s))));
+    let y = range(series.iter().flat_map(|(_, f)| samples.iter().map(f)));
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 16))
         .margin(6)
