@@ -83,6 +83,8 @@ pub enum ModelVariant {
     Derived,
     /// The Appendix's matrix entries as printed.
     Appendix,
+    /// Eqs. (1)–(5) with Newton's third law at the cuff, massless human.
+    Physical,
 }
 
 /// The inner-loop regulator.

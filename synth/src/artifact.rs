@@ -68,6 +68,7 @@ pub fn gains(d: &Design) -> Gains {
         model_variant: match s.model.variant {
             Variant::Derived => rt::ModelVariant::Derived,
             Variant::Appendix => rt::ModelVariant::Appendix,
+            Variant::Physical => rt::ModelVariant::Physical,
         },
         method: match d.method {
             MethodSetting::Rlqr => rt::Method::Rlqr,

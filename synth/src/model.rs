@@ -27,6 +27,37 @@ pub struct Physical {
     pub b_a: f64,
     pub k_h: f64,
     pub b_h: f64,
+    /// The runtime's outer loop, when the design folds it into the model.
+    /// Its coefficients stay nominal when the plant is perturbed.
+    pub outer: Option<OuterLaw>,
+}
+
+/// The outer loop as the runtime runs it (eq. 18, scaled, with the link
+/// feed-forward): `τ_r^d = −c (K_p τ_i + K_d τ̇_i) + f (J_r φ̈_r + B_r φ̇_r)`,
+/// with nominal coefficients.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OuterLaw {
+    pub gain: f64,
+    pub kp: f64,
+    pub kd: f64,
+    pub link_feedforward: f64,
+    pub j_r: f64,
+    pub b_r: f64,
+}
+
+impl OuterLaw {
+    /// `τ_r^d = L x + l_w φ̇_eq` over the 7 continuous states, with τ̇_i and
+    /// φ̈_r the model's own derivatives (what the runtime differentiates).
+    fn row(&self, c: &Continuous) -> ([f64; NC], f64) {
+        let mut l = [0.0; NC];
+        for (j, lj) in l.iter_mut().enumerate() {
+            *lj = -self.gain * self.kd * c.f[(2, j)] + self.link_feedforward * self.j_r * c.f[(3, j)];
+        }
+        l[2] -= self.gain * self.kp;
+        l[3] += self.link_feedforward * self.b_r;
+        let lw = -self.gain * self.kd * c.g[(2, 0)] + self.link_feedforward * self.j_r * c.g[(3, 0)];
+        (l, lw)
+    }
 }
 
 impl Physical {
@@ -44,6 +75,14 @@ impl Physical {
                 b_a: s.attachment.b_a,
                 k_h: s.human.k_h[a],
                 b_h: s.human.b_h[a],
+                outer: s.outer.in_design.then(|| OuterLaw {
+                    gain: s.outer.interaction_gain,
+                    kp: 1.0,
+                    kd: s.human.b_h[a] / s.attachment.b_a,
+                    link_feedforward: s.outer.link_feedforward,
+                    j_r: s.robot.j_r,
+                    b_r: s.robot.b_r,
+                }),
             })
             .collect()
     }
@@ -74,6 +113,9 @@ pub struct Discrete {
 /// F32 = 1/J_r (eq. 7 gives B_a/B_h and B_a/J_r) and F44 = −1/J_r (eq. 4
 /// gives −B_r/J_r).
 pub fn continuous(p: &Physical, variant: Variant) -> Continuous {
+    if variant == Variant::Physical {
+        return physical(p);
+    }
     let mut f = Mat::zeros(NC, NC);
     // Row 0: τ̈_r, eq. (6).
     f[(0, 1)] = -p.k_s * (p.j_r + p.j_w) / (p.j_w * p.j_r);
@@ -85,6 +127,7 @@ pub fn continuous(p: &Physical, variant: Variant) -> Continuous {
     let (f31, f32) = match variant {
         Variant::Derived => (p.b_a / p.b_h, p.b_a / p.j_r),
         Variant::Appendix => (1.0 / p.b_h, 1.0 / p.j_r),
+        Variant::Physical => unreachable!("handled by `physical`"),
     };
     f[(2, 0)] = f31;
     f[(2, 1)] = f32;
@@ -97,6 +140,7 @@ pub fn continuous(p: &Physical, variant: Variant) -> Continuous {
     f[(3, 3)] = match variant {
         Variant::Derived => -p.b_r / p.j_r,
         Variant::Appendix => -1.0 / p.j_r,
+        Variant::Physical => unreachable!("handled by `physical`"),
     };
     // Row 4: φ̇_r.
     f[(4, 3)] = 1.0;
@@ -111,6 +155,47 @@ pub fn continuous(p: &Physical, variant: Variant) -> Continuous {
     let mut g = Mat::zeros(NC, 1);
     g[(2, 0)] = -p.b_a * p.k_h / p.b_h;
     g[(5, 0)] = p.k_h / p.b_h;
+    Continuous { f, b, g }
+}
+
+/// Eqs. (1)–(5) as physics, without the paper's closure: the cuff pushes
+/// the (massless) human with +τ_i while it pulls the link with −τ_i
+/// (eq. 4), so the human's joint balances `K_h (φ_eq − φ_h) − B_h φ̇_h + τ_i = 0`
+/// (eq. 2 with τ_h = −2 τ_i read as Newton's third law; the paper's
+/// closure instead loads the human with τ_r). Differentiating it and eq. (1):
+/// - `B_h φ̈_h = K_h (φ̇_eq − φ̇_h) + τ̇_i`
+/// - `(1 + B_a/B_h) τ̇_i = K_a (φ̇_r − φ̇_h) + B_a φ̈_r − (B_a K_h / B_h)(φ̇_eq − φ̇_h)`
+/// with `φ̈_r` from eq. (4). Row 0 (τ̈_r, eq. 6) is the same as in `Derived`.
+/// This is the model exo-sim's plant integrates.
+fn physical(p: &Physical) -> Continuous {
+    let mut f = Mat::zeros(NC, NC);
+    f[(0, 1)] = -p.k_s * (p.j_r + p.j_w) / (p.j_w * p.j_r);
+    f[(0, 2)] = p.k_s / p.j_r;
+    f[(0, 3)] = p.k_s * p.b_r / p.j_r;
+    f[(1, 0)] = 1.0;
+    // φ̈_r = (τ_r − τ_i − B_r φ̇_r) / J_r, eq. (4).
+    f[(3, 1)] = 1.0 / p.j_r;
+    f[(3, 2)] = -1.0 / p.j_r;
+    f[(3, 3)] = -p.b_r / p.j_r;
+    f[(4, 3)] = 1.0;
+    // τ̇_i row: K_a (φ̇_r − φ̇_h) + B_a φ̈_r + (B_a K_h / B_h) φ̇_h − (B_a K_h / B_h) φ̇_eq, over c.
+    let c = 1.0 + p.b_a / p.b_h;
+    let mut g = Mat::zeros(NC, 1);
+    for j in 0..NC {
+        f[(2, j)] = p.b_a * f[(3, j)] / c;
+    }
+    f[(2, 3)] += p.k_a / c;
+    f[(2, 5)] = (-p.k_a + p.b_a * p.k_h / p.b_h) / c;
+    g[(2, 0)] = -(p.b_a * p.k_h / p.b_h) / c;
+    // φ̈_h row: (K_h (φ̇_eq − φ̇_h) + τ̇_i) / B_h.
+    for j in 0..NC {
+        f[(5, j)] = f[(2, j)] / p.b_h;
+    }
+    f[(5, 5)] -= p.k_h / p.b_h;
+    g[(5, 0)] = (p.k_h + g[(2, 0)]) / p.b_h;
+    f[(6, 5)] = 1.0;
+    let mut b = Mat::zeros(NC, 1);
+    b[(0, 0)] = p.k_s * p.n_r * p.b_w / p.j_w;
     Continuous { f, b, g }
 }
 
@@ -157,11 +242,21 @@ pub fn augment(phi: &Mat, gamma_b: &Mat, gamma_g: &Mat, ts: f64) -> Discrete {
     Discrete { f, b, b_d, g }
 }
 
-/// The discrete 8-state model of one mode (exact ZOH).
+/// The discrete 8-state model of one mode (exact ZOH). With an outer law,
+/// `τ_r^d` in the integral row is replaced by the law evaluated at the
+/// sample, so the regulator and every proof cover the whole cascade.
 pub fn discrete(p: &Physical, variant: Variant, ts: f64) -> Discrete {
     let c = continuous(p, variant);
     let (phi, gb, gg) = zoh(&c, ts);
-    augment(&phi, &gb, &gg, ts)
+    let mut d = augment(&phi, &gb, &gg, ts);
+    if let Some(law) = &p.outer {
+        let (l, lw) = law.row(&c);
+        for (j, lj) in l.iter().enumerate() {
+            d.f[(7, j)] += ts * lj;
+        }
+        d.g[(7, 0)] += ts * lw;
+    }
+    d
 }
 
 /// What the runtime's sensors would report for a design-model state `x`
@@ -184,7 +279,34 @@ mod tests {
     use super::*;
 
     fn table_one(k_h: f64, b_h: f64) -> Physical {
-        Physical { j_r: 0.885, b_r: 60.0, k_s: 105.0, j_w: 0.47, b_w: 0.00287, n_r: 150.0, k_a: 200.0, b_a: 10.0, k_h, b_h }
+        Physical { j_r: 0.885, b_r: 60.0, k_s: 105.0, j_w: 0.47, b_w: 0.00287, n_r: 150.0, k_a: 200.0, b_a: 10.0, k_h, b_h, outer: None }
+    }
+
+    #[test]
+    fn the_folded_outer_law_replaces_the_reference_in_the_integral_row() {
+        // e⁺ = e + T_s (τ_r^d − τ_r) with τ_r^d = −c (τ_i + K_d τ̇_i) + f (J_r φ̈_r + B_r φ̇_r),
+        // τ̇_i and φ̈_r from rows 2 and 3 of F: check entry by entry.
+        let law = OuterLaw { gain: 3.0, kp: 1.0, kd: 0.2, link_feedforward: 0.7, j_r: 0.885, b_r: 60.0 };
+        let open = discrete(&table_one(175.0, 2.0), Variant::Derived, 0.005);
+        let closed = discrete(&Physical { outer: Some(law), ..table_one(175.0, 2.0) }, Variant::Derived, 0.005);
+        let c = continuous(&table_one(175.0, 2.0), Variant::Derived);
+        for j in 0..NC {
+            let mut by_hand = -3.0 * 0.2 * c.f[(2, j)] + 0.7 * 0.885 * c.f[(3, j)];
+            if j == 2 {
+                by_hand -= 3.0;
+            }
+            if j == 3 {
+                by_hand += 0.7 * 60.0;
+            }
+            assert!((closed.f[(7, j)] - open.f[(7, j)] - 0.005 * by_hand).abs() < 1e-9, "column {j}");
+        }
+        // Only the integral row changes.
+        for i in 0..7 {
+            for j in 0..N {
+                assert_eq!(closed.f[(i, j)], open.f[(i, j)]);
+            }
+        }
+        assert!((closed.g[(7, 0)] - open.g[(7, 0)] - 0.005 * (-0.6 * c.g[(2, 0)])).abs() < 1e-9);
     }
 
     #[test]

@@ -37,7 +37,9 @@ pub struct Subject {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ModelSection {
-    /// `derived` (eqs. 1–7, default) or `appendix` (the Appendix's entries as printed).
+    /// `derived` (eqs. 1–7 with the paper's closure), `appendix` (the
+    /// Appendix's entries as printed) or `physical` (eqs. 1–5 with Newton's
+    /// third law at the cuff and a massless human, the world of exo-sim).
     pub variant: Variant,
     /// Control period T_s [s] (the paper: 0.005).
     pub ts_s: f64,
@@ -48,6 +50,7 @@ pub struct ModelSection {
 pub enum Variant {
     Derived,
     Appendix,
+    Physical,
 }
 
 /// Exoskeleton and SEA (Table I).
@@ -224,6 +227,12 @@ pub struct Outer {
     /// Fraction (0–1) of the link's own dynamics `J_r φ̈_r + B_r φ̇_r` added
     /// to τ_r^d as feed-forward; 0 is the paper's loop.
     pub link_feedforward: f64,
+    /// Fold this outer loop into the design model (τ_r^d in the integral
+    /// row of eq. 19 becomes the law above), so the regulator is designed for
+    /// the cascade and the stability and LMI proofs cover it. `false`: the
+    /// paper's design, where τ_r^d is an external reference and the outer
+    /// loop is not covered by any proof.
+    pub in_design: bool,
 }
 
 /// IMU estimator (Algorithm 1).
