@@ -193,10 +193,21 @@ pub struct GaitConfig {
     /// Low-pass on the detector's inputs: the ankle acceleration, and the
     /// foot rate in the robust variant [Hz].
     pub accel_lowpass_hz: f32,
-    /// Foot gyro rate that marks heel strike [rad/s].
+    /// Robust variant: heel strike when the foot rate rises through this
+    /// level at the end of swing [rad/s].
     pub heel_strike_gyro_rad_s: f32,
-    /// Foot gyro rate that marks toe off [rad/s].
+    /// Robust variant: toe off when the foot rate falls through this level
+    /// after the push-off [rad/s].
     pub toe_off_gyro_rad_s: f32,
+    /// Robust variant: the push-off must first lift the rate above this
+    /// level (above `toe_off_gyro_rad_s`) [rad/s].
+    pub push_off_gyro_rad_s: f32,
+    /// Robust variant: LR ends, and MSt ends, at these fractions of the
+    /// stride period after heel strike (0 < LR < MSt < 1).
+    pub lr_end_fraction: f32,
+    pub mst_end_fraction: f32,
+    /// Robust variant: ISW ends at this fraction of the swing after toe off.
+    pub isw_end_fraction: f32,
 }
 
 /// Supervisor limits.
@@ -506,6 +517,16 @@ impl Gains {
         non_negative("gait.accel_lowpass_hz", g.accel_lowpass_hz)?;
         finite("gait.heel_strike_gyro_rad_s", g.heel_strike_gyro_rad_s)?;
         finite("gait.toe_off_gyro_rad_s", g.toe_off_gyro_rad_s)?;
+        check("gait.push_off_gyro_rad_s", finite("gait.push_off_gyro_rad_s", g.push_off_gyro_rad_s)? > g.toe_off_gyro_rad_s)?;
+        check("gait.lr_end_fraction", finite("gait.lr_end_fraction", g.lr_end_fraction)? > 0.0)?;
+        check(
+            "gait.mst_end_fraction",
+            g.lr_end_fraction < finite("gait.mst_end_fraction", g.mst_end_fraction)? && g.mst_end_fraction < 1.0,
+        )?;
+        check(
+            "gait.isw_end_fraction",
+            (0.0..1.0).contains(&finite("gait.isw_end_fraction", g.isw_end_fraction)?) && g.isw_end_fraction > 0.0,
+        )?;
         let l = &self.limits;
         positive("limits.max_motor_velocity_rad_s", l.max_motor_velocity_rad_s)?;
         positive("limits.max_motor_slew_rad_s2", l.max_motor_slew_rad_s2)?;

@@ -6,11 +6,16 @@
 //!   acceleration with thresholds R1 > R2 ("both samples in {−R1}" read as
 //!   both at or below −R1).
 //! - [`GaitVariant::Robust`] (default): events from the foot's sagittal
-//!   angular velocity, which is large and unambiguous in swing — toe off when
-//!   it falls below `toe_off_gyro_rad_s`, mid-swing at its extremum, heel
-//!   strike at the zero crossing that ends swing (the method of Rampp et al.
-//!   and gaitmap) — and the stance split into LR / MSt / TSt at 10 % and 30 %
-//!   of the gait cycle (Perry), timed from the last strides' durations.
+//!   angular velocity, which is large and unambiguous around swing (the
+//!   method of Rampp et al. and gaitmap): toe off when it falls through
+//!   `toe_off_gyro_rad_s` after the push-off has lifted it above
+//!   `push_off_gyro_rad_s`, heel strike when it rises through
+//!   `heel_strike_gyro_rad_s` at the end of swing. The boundaries no event
+//!   marks are timed: LR and MSt end at calibrated fractions of the stride
+//!   period after heel strike, ISW at a fraction of the swing after toe off,
+//!   with period and swing from running averages of the strides seen. The
+//!   levels and fractions come from a labelled trial
+//!   (`exo-synth calibrate-gait`).
 //!
 //! Both keep a minimum dwell per phase and report a phase held longer than
 //! `stuck_timeout_s` to the supervisor.
@@ -54,10 +59,12 @@ pub struct GaitOutput {
     pub toe_off: bool,
 }
 
-/// Fractions of the gait cycle (Perry): LR ends at 10 %, MSt at 30 %; with
-/// stance at about 60 %, the stance boundaries as fractions of stance time.
-const LR_END_OF_STANCE: f32 = 10.0 / 60.0;
-const MST_END_OF_STANCE: f32 = 30.0 / 60.0;
+/// Weight of the newest stride in the running averages of stride period and swing.
+const AVERAGE_WEIGHT: f32 = 0.25;
+/// Accepted stride periods and swing durations [s]; outside: a missed or
+/// spurious event, not a stride.
+const STRIDE_RANGE_S: (f32, f32) = (0.6, 3.0);
+const SWING_RANGE_S: (f32, f32) = (0.2, 1.5);
 
 /// The gait-phase detector of one leg.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,10 +77,18 @@ pub struct GaitDetector {
     omega: u8,
     /// Robust variant's state.
     swing_armed: bool,
-    swing_peak: f32,
+    push_off_seen: bool,
+    /// The rate has been below the heel-strike level during this swing.
+    swing_dipped: bool,
+    /// A heel strike was seen and waits for the transition to take it.
+    strike_pending: bool,
     since_heel_strike_s: f32,
-    stance_s: f32,
-    acc_lp: f32,
+    since_toe_off_s: f32,
+    /// Running averages of the stride period and the swing duration [s].
+    stride_s: f32,
+    swing_s: f32,
+    rate_lp: f32,
+    last_rate: f32,
     primed: bool,
 }
 
@@ -91,11 +106,16 @@ impl GaitDetector {
             previous_acc: None,
             omega: 0,
             swing_armed: false,
-            swing_peak: 0.0,
+            push_off_seen: false,
+            swing_dipped: false,
+            strike_pending: false,
             since_heel_strike_s: 0.0,
-            // A typical stance at 2 km/h until the first stride is measured.
-            stance_s: 0.9,
-            acc_lp: 0.0,
+            since_toe_off_s: 0.0,
+            // A typical stride at 2 km/h until the first ones are measured.
+            stride_s: 1.4,
+            swing_s: 0.45,
+            rate_lp: 0.0,
+            last_rate: 0.0,
             primed: false,
         }
     }
@@ -110,6 +130,7 @@ impl GaitDetector {
         let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
         self.in_phase_s += dt;
         self.since_heel_strike_s += dt;
+        self.since_toe_off_s += dt;
         let mut out = GaitOutput { phase: self.phase, stuck: false, heel_strike: false, toe_off: false };
         if s.ankle_acceleration.is_finite() && s.foot_rate.is_finite() {
             let proposed = match cfg.variant {
@@ -136,13 +157,21 @@ impl GaitDetector {
         let stance = matches!(self.phase, Phase::LoadingResponse | Phase::MidStance | Phase::TerminalStance);
         match phase {
             Phase::InitialSwing if stance => {
-                self.stance_s = 0.5 * self.stance_s + 0.5 * self.since_heel_strike_s.clamp(0.3, 2.0);
                 self.swing_armed = true;
-                self.swing_peak = 0.0;
+                self.push_off_seen = false;
+                self.swing_dipped = false;
+                self.strike_pending = false;
+                self.since_toe_off_s = 0.0;
                 out.toe_off = true;
             }
             Phase::LoadingResponse if self.phase == Phase::TerminalSwing => {
+                average(&mut self.stride_s, self.since_heel_strike_s, STRIDE_RANGE_S);
+                if self.swing_armed {
+                    average(&mut self.swing_s, self.since_toe_off_s, SWING_RANGE_S);
+                }
                 self.swing_armed = false;
+                self.push_off_seen = false;
+                self.strike_pending = false;
                 self.since_heel_strike_s = 0.0;
                 out.heel_strike = true;
             }
@@ -179,49 +208,75 @@ impl GaitDetector {
         }
     }
 
-    /// Foot-gyro events, stance split by time.
+    /// Foot-gyro events; the other boundaries timed from them.
     fn robust(&mut self, cfg: &GaitConfig, s: &GaitSample, dt: f32) -> Option<Phase> {
-        // Low-pass the foot rate to the loop (the filter also serves the
-        // ankle acceleration cue in future use).
-        let alpha =
-            if cfg.accel_lowpass_hz > 0.0 { 1.0 - libm::expf(-2.0 * core::f32::consts::PI * cfg.accel_lowpass_hz * dt) } else { 1.0 };
+        // Low-pass the foot rate to the loop.
+        let alpha = smoothing(cfg, dt);
         if !self.primed {
-            self.acc_lp = s.foot_rate;
+            self.rate_lp = s.foot_rate;
+            self.last_rate = s.foot_rate;
             self.primed = true;
         }
-        self.acc_lp += alpha * (s.foot_rate - self.acc_lp);
-        let rate = self.acc_lp;
-        let swing_threshold = cfg.toe_off_gyro_rad_s.abs().max(0.1);
+        self.rate_lp += alpha * (s.foot_rate - self.rate_lp);
+        let (rate, last) = (self.rate_lp, self.last_rate);
+        self.last_rate = rate;
         match self.phase {
             Phase::LoadingResponse | Phase::MidStance | Phase::TerminalStance => {
-                if rate < -swing_threshold {
-                    // Toe off: the foot rotates into swing.
+                // The push-off counts once the stance is past its loading.
+                if self.phase != Phase::LoadingResponse && rate > cfg.push_off_gyro_rad_s {
+                    self.push_off_seen = true;
+                }
+                // Toe off: the rate falls through its level after the push-off,
+                // or (a shuffling step with too small a push-off) swings
+                // clearly negative anyway.
+                let falls = self.push_off_seen && last >= cfg.toe_off_gyro_rad_s && rate < cfg.toe_off_gyro_rad_s;
+                let fallback = cfg.toe_off_gyro_rad_s.min(0.0) - (0.3 * cfg.push_off_gyro_rad_s).max(1.0);
+                if falls || rate < fallback {
                     return Some(Phase::InitialSwing);
                 }
                 let t = self.since_heel_strike_s;
                 match self.phase {
-                    Phase::LoadingResponse if t >= LR_END_OF_STANCE * self.stance_s => Some(Phase::MidStance),
-                    Phase::MidStance if t >= MST_END_OF_STANCE * self.stance_s => Some(Phase::TerminalStance),
+                    Phase::LoadingResponse if t >= cfg.lr_end_fraction * self.stride_s => Some(Phase::MidStance),
+                    Phase::MidStance if t >= cfg.mst_end_fraction * self.stride_s => Some(Phase::TerminalStance),
                     _ => None,
                 }
             }
-            Phase::InitialSwing => {
-                // Mid-swing: the swing extremum has passed (the rate rises again).
-                if rate < self.swing_peak {
-                    self.swing_peak = rate;
-                    None
-                } else if rate > 0.8 * self.swing_peak {
-                    Some(Phase::TerminalSwing)
-                } else {
-                    None
+            Phase::InitialSwing | Phase::TerminalSwing => {
+                let level = cfg.heel_strike_gyro_rad_s;
+                if rate < level {
+                    self.swing_dipped = true;
+                }
+                // Heel strike: the rate rises back through its level at the end
+                // of swing (seen in ISW, it first ends ISW).
+                if self.swing_armed && self.swing_dipped && last < level && rate >= level {
+                    self.strike_pending = true;
+                }
+                match self.phase {
+                    Phase::InitialSwing if self.strike_pending || self.since_toe_off_s >= cfg.isw_end_fraction * self.swing_s => {
+                        Some(Phase::TerminalSwing)
+                    }
+                    Phase::TerminalSwing if self.strike_pending => Some(Phase::LoadingResponse),
+                    _ => None,
                 }
             }
-            Phase::TerminalSwing => {
-                // Heel strike: the rate crosses zero (the heel_strike setting
-                // allows an offset) at the end of swing.
-                (self.swing_armed && rate >= cfg.heel_strike_gyro_rad_s.min(0.0)).then_some(Phase::LoadingResponse)
-            }
         }
+    }
+}
+
+/// Gain of the detector's first-order input low-pass for one sample of `dt`
+/// (`x_lp += gain (x − x_lp)`); 1 when the filter is off.
+pub fn smoothing(cfg: &GaitConfig, dt: f32) -> f32 {
+    if cfg.accel_lowpass_hz > 0.0 {
+        1.0 - libm::expf(-2.0 * core::f32::consts::PI * cfg.accel_lowpass_hz * dt)
+    } else {
+        1.0
+    }
+}
+
+/// Fold a measured duration into a running average, ignoring implausible ones.
+fn average(avg: &mut f32, measured: f32, (lo, hi): (f32, f32)) {
+    if (lo..=hi).contains(&measured) {
+        *avg += AVERAGE_WEIGHT * (measured - *avg);
     }
 }
 
@@ -229,23 +284,33 @@ impl GaitDetector {
 mod tests {
     use super::*;
 
+    /// The artifact's detector with zero-crossing events (what the
+    /// synthetic profile below is drawn for).
     fn cfg(variant: GaitVariant) -> GaitConfig {
         let mut c = crate::artifact::decode(include_bytes!("../../gains/paper.gains")).unwrap().gait;
         c.variant = variant;
+        c.heel_strike_gyro_rad_s = 0.0;
+        c.toe_off_gyro_rad_s = 0.0;
+        c.push_off_gyro_rad_s = 1.5;
+        c.lr_end_fraction = 0.1;
+        c.mst_end_fraction = 0.3;
+        c.isw_end_fraction = 1.0 / 3.0;
         c
     }
 
-    /// A synthetic foot rate over one stride of `period` s: flat in stance,
-    /// a push-off dip, a large negative swing hump, zero crossing at heel
-    /// strike (t = 0 and t = period). Stance 60 %.
+    /// A synthetic foot rate over one stride of `period` s: a small
+    /// roll-over in stance, the push-off (positive, 45–60 %), toe off at its
+    /// falling zero crossing (60 %), a large negative swing hump, and the
+    /// zero crossing at heel strike (t = 0 and t = period).
     fn foot_rate(t: f32, period: f32) -> f32 {
         let x = (t % period) / period;
+        let pi = core::f32::consts::PI;
         if x < 0.45 {
-            0.3 * libm::sinf(core::f32::consts::PI * x / 0.45) // small roll-over
+            0.3 * libm::sinf(pi * x / 0.45)
+        } else if x < 0.6 {
+            3.0 * libm::sinf(pi * (x - 0.45) / 0.15)
         } else {
-            // push-off and swing: one negative hump from 45 % to 100 %.
-            let u = (x - 0.45) / 0.55;
-            -5.0 * libm::sinf(core::f32::consts::PI * u)
+            -5.0 * libm::sinf(pi * (x - 0.6) / 0.4)
         }
     }
 
@@ -282,6 +347,57 @@ mod tests {
     }
 
     #[test]
+    fn events_land_on_the_profile_and_the_timed_boundaries_follow_the_strides() {
+        // 1.2 s strides: after a few strides the running average has the
+        // period, so LR ends at 10 %, MSt at 30 %, toe off at the falling
+        // zero crossing (60 %), ISW at a third of the 40 % swing.
+        let c = cfg(GaitVariant::Robust);
+        let mut d = GaitDetector::new();
+        let (dt, period) = (0.005f32, 1.2f32);
+        let mut entered = [None::<f32>; 5];
+        let mut last = d.phase();
+        for k in 0..(12.0 / dt) as usize {
+            let t = k as f32 * dt;
+            let o = d.update(&c, &GaitSample { ankle_acceleration: 0.0, foot_rate: foot_rate(t + dt * 0.5, period) }, dt);
+            if o.phase != last && t > 8.0 * period {
+                entered[o.phase.index()].get_or_insert((t / period).fract());
+            }
+            last = o.phase;
+        }
+        let x = entered.map(|e| e.expect("every phase entered"));
+        // The events come a few ms after the profile's crossings (40 Hz
+        // low-pass); the timed boundaries are measured from them.
+        let cycle = |a: f32, b: f32| (b - a).rem_euclid(1.0);
+        let swing = cycle(x[3], x[0]);
+        let checks = [
+            ("heel strike", x[0], 0.0),
+            ("LR end after heel strike", cycle(x[0], x[1]), 0.1),
+            ("MSt end after heel strike", cycle(x[0], x[2]), 0.3),
+            ("toe off", x[3], 0.6),
+            ("ISW end after toe off", cycle(x[3], x[4]), swing / 3.0),
+        ];
+        for (name, got, want) in checks {
+            let err = (got - want + 0.5).rem_euclid(1.0) - 0.5;
+            assert!(err.abs() < 0.012, "{name}: {got:.3} of the stride, expected {want:.3}");
+        }
+    }
+
+    #[test]
+    fn a_shuffle_without_push_off_still_makes_a_stride() {
+        // Push-off below its level, a shallow swing: the fallback takes the
+        // toe off, the zero crossing the heel strike.
+        let c = cfg(GaitVariant::Robust);
+        let mut d = GaitDetector::new();
+        let mut strikes = 0;
+        for k in 0..(6.0 / 0.005) as usize {
+            let rate = 0.3 * foot_rate(k as f32 * 0.005, 1.2);
+            strikes += d.update(&c, &GaitSample { ankle_acceleration: 0.0, foot_rate: rate }, 0.005).heel_strike as usize;
+        }
+        // Heel strikes at 1.2, 2.4, 3.6 and 4.8 s (the run starts on one).
+        assert_eq!(strikes, 4);
+    }
+
+    #[test]
     fn noise_does_not_add_heel_strikes() {
         let c = cfg(GaitVariant::Robust);
         let (strikes, _, _) = run(&c, 12.0, 1.2, 0.4);
@@ -300,10 +416,10 @@ mod tests {
                 stuck_at = Some(k as f32 * 0.005);
             }
         }
-        // LR and MSt end by time (at 10 % and 30 % of the assumed 0.9 s
-        // stance); TSt then waits for a toe off that never comes.
+        // LR and MSt end by time (at 10 % and 30 % of the assumed 1.4 s
+        // stride); TSt then waits for a toe off that never comes.
         let t = stuck_at.expect("must report stuck");
-        let expected = MST_END_OF_STANCE * 0.9 + c.stuck_timeout_s;
+        let expected = c.mst_end_fraction * 1.4 + c.stuck_timeout_s;
         assert!((t - expected).abs() < 0.02, "stuck after {t} s, expected {expected}");
         assert_eq!(d.phase(), Phase::TerminalStance, "stance phases still advance by time");
     }

@@ -5,7 +5,7 @@
 use crate::human;
 use crate::metrics::Metrics;
 use crate::motion::{Free, Gait, Motion, MotionSample, GAIT_PERIOD_S};
-use crate::plant::{Input, State};
+use crate::plant::{Input, Physics, State};
 use crate::rng::Rng;
 use crate::sensors::{Geometry, SegmentPose, SensorConfig, Sensors};
 use crate::world::{DriveModel, Mismatch, Subject};
@@ -46,6 +46,11 @@ pub struct Setup {
     pub warmup_s: f64,
     /// Stride-to-stride variability of the gait period (1σ, relative).
     pub stride_variability: f64,
+    /// Time constant with which the human's K_h, B_h follow the true mode
+    /// [s]. Muscle activation and deactivation take tens of ms; 0 switches
+    /// them at once (the jump model taken literally: the massless human's
+    /// velocity then jumps at every phase boundary).
+    pub impedance_time_constant_s: f64,
     /// Keep every sample (for plots).
     pub record: bool,
 }
@@ -61,6 +66,8 @@ impl Setup {
             drive: DriveModel::Paper,
             warmup_s: 3.0,
             stride_variability: 0.03,
+            // Activation/deactivation of knee muscles: 20–60 ms (e.g. Zajac 1989).
+            impedance_time_constant_s: 0.04,
             record: false,
         }
     }
@@ -132,12 +139,17 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
     let mut m: MotionSample = motion.sample(0.0);
     let phi0 = m.knee[0];
     let mut s = State { phi_w: phi0, phi_r: phi0, phi_h: phi0, ..State::default() };
+    let mut impedance = subject.modes[m.mode.min(subject.modes.len() - 1)];
+    let follow = if setup.impedance_time_constant_s > 0.0 { 1.0 - (-ts / setup.impedance_time_constant_s).exp() } else { 1.0 };
     for k in 0..ticks {
         let t = k as f64 * ts;
         if k > 0 {
             m = motion.sample(t);
         }
-        let p = subject.physics(m.mode);
+        let target = subject.modes[m.mode.min(subject.modes.len() - 1)];
+        impedance.0 += follow * (target.0 - impedance.0);
+        impedance.1 += follow * (target.1 - impedance.1);
+        let p = Physics { k_h: impedance.0, b_h: impedance.1, ..subject.plant };
         let now_us = (t * 1e6).round() as u64;
         let pose = segment_pose(&m, &s);
         let mut inputs = sensors.read(now_us, ts, &p, &s, &pose);

@@ -55,6 +55,25 @@ impl Gait {
     }
 }
 
+/// A labelled trial of the gait protocol for the foot IMU: its sagittal
+/// rate (sensor sign, negative in swing) plus white noise of `noise` rad/s,
+/// and the true phase, every `dt` for `seconds`. For calibrating and
+/// scoring the gait detector.
+pub fn labelled_foot_rate(seed: u64, seconds: f64, dt: f64, variability: f64, noise: f64) -> (Vec<f32>, Vec<usize>) {
+    let mut rng = Rng::new(seed);
+    let mut gait = Gait::new(rng.fork(), GAIT_PERIOD_S, variability);
+    let n = (seconds / dt).round() as usize;
+    let mut rates = Vec::with_capacity(n);
+    let mut phases = Vec::with_capacity(n);
+    for k in 0..n {
+        let m = gait.sample(k as f64 * dt);
+        // Foot angle = −hip + knee − ankle (see sensors.rs), so its rate:
+        rates.push((-m.hip[1] + m.knee[1] - m.ankle[1] + noise * rng.normal()) as f32);
+        phases.push(m.mode);
+    }
+    (rates, phases)
+}
+
 /// Free movements, standing on the other leg (thigh vertical): the knee
 /// swings about 0.7 rad as a sum of sinusoids of random frequency
 /// (0.1–0.8 Hz) and phase, scaled so that the sum of the components' peak

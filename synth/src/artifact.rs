@@ -44,7 +44,7 @@ pub fn gains(d: &Design) -> Gains {
             kh: s.human.k_h[a] as f32,
             bh: s.human.b_h[a] as f32,
             outer_kp: 1.0,
-            outer_kd: (s.human.b_h[a] / s.attachment.b_a) as f32,
+            outer_kd: s.outer_kd(a) as f32,
         };
         let _ = modes.push(m);
     }
@@ -114,6 +114,10 @@ pub fn gains(d: &Design) -> Gains {
             accel_lowpass_hz: g.accel_lowpass_hz as f32,
             heel_strike_gyro_rad_s: g.heel_strike_gyro_rad_s as f32,
             toe_off_gyro_rad_s: g.toe_off_gyro_rad_s as f32,
+            push_off_gyro_rad_s: g.push_off_gyro_rad_s as f32,
+            lr_end_fraction: g.lr_end_fraction as f32,
+            mst_end_fraction: g.mst_end_fraction as f32,
+            isw_end_fraction: g.isw_end_fraction as f32,
         },
         limits: rt::Limits {
             max_motor_velocity_rad_s: l.max_motor_velocity_rad_s as f32,

@@ -123,12 +123,27 @@ enum Command {
     },
     /// Propose gait-detector thresholds (R1, R2, foot-rate events, dwell,
     /// timeout) from a walking trial, printed as a `[gait]` TOML section.
+    ///
+    /// With `--simulated` instead of a trial, calibrate from a labelled
+    /// trial of the simulated 2 km/h gait (exo-sim's normative curves, the
+    /// true phase of every sample): levels at the labelled events and the
+    /// timed boundaries at their median fractions. This is how the values
+    /// in gains/paper.toml were made.
     CalibrateGait {
-        /// Walking trial, same columns as `replay`.
-        trial: PathBuf,
+        /// Walking trial, same columns as `replay` (not with --simulated).
+        #[arg(required_unless_present = "simulated")]
+        trial: Option<PathBuf>,
         /// Artifact whose estimator settings and joint axes to use.
         #[arg(long)]
         artifact: PathBuf,
+        /// Calibrate from a labelled simulated gait trial instead.
+        #[arg(long, conflicts_with = "trial")]
+        simulated: bool,
+        /// Seed and length of the simulated trial.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long, default_value_t = 120.0)]
+        seconds: f64,
     },
 }
 
@@ -337,8 +352,19 @@ fn run(cli: Cli) -> Result<u8, Failure> {
             }
             Ok(0)
         }
-        Command::CalibrateGait { trial, artifact: path } => {
+        Command::CalibrateGait { trial, artifact: path, simulated, seed, seconds } => {
             let (g, _) = read_artifact(&path)?;
+            if simulated {
+                if !(seconds.is_finite() && (10.0..=36_000.0).contains(&seconds)) {
+                    return Err(input_error(format!("--seconds must be within 10 and 36000 (got {seconds})")));
+                }
+                let (rates, phases) = exo_sim::motion::labelled_foot_rate(seed, seconds, g.ts_s as f64, 0.03, 0.05);
+                let gait = replay::calibrate_labelled(&g.gait, &rates, &phases, g.ts_s).map_err(input_error)?;
+                println!("# calibrated by `exo-synth calibrate-gait --simulated --seed {seed} --seconds {seconds}` (simulated 2 km/h gait, 3 % stride variability, 0.05 rad/s gyro noise)");
+                print!("{}", replay::gait_toml(&gait));
+                return Ok(0);
+            }
+            let trial = trial.ok_or_else(|| input_error("a TRIAL.csv or --simulated is needed"))?;
             let rows = replay::read_trial(&trial).map_err(input_error)?;
             let c = replay::calibrate(&g, &rows).map_err(|e| input_error(format!("{}: {e}", trial.display())))?;
             print!("{}", replay::calibration_toml(&c));

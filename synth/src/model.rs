@@ -78,7 +78,7 @@ impl Physical {
                 outer: s.outer.in_design.then(|| OuterLaw {
                     gain: s.outer.interaction_gain,
                     kp: 1.0,
-                    kd: s.human.b_h[a] / s.attachment.b_a,
+                    kd: s.outer_kd(a),
                     link_feedforward: s.outer.link_feedforward,
                     j_r: s.robot.j_r,
                     b_r: s.robot.b_r,
@@ -165,6 +165,7 @@ pub fn continuous(p: &Physical, variant: Variant) -> Continuous {
 /// closure instead loads the human with τ_r). Differentiating it and eq. (1):
 /// - `B_h φ̈_h = K_h (φ̇_eq − φ̇_h) + τ̇_i`
 /// - `(1 + B_a/B_h) τ̇_i = K_a (φ̇_r − φ̇_h) + B_a φ̈_r − (B_a K_h / B_h)(φ̇_eq − φ̇_h)`
+///
 /// with `φ̈_r` from eq. (4). Row 0 (τ̈_r, eq. 6) is the same as in `Derived`.
 /// This is the model exo-sim's plant integrates.
 fn physical(p: &Physical) -> Continuous {

@@ -222,8 +222,11 @@ pub struct Recursion {
 pub struct Outer {
     /// Cut-off of the filtered derivative of τ_i [Hz].
     pub derivative_cutoff_hz: f64,
-    /// Multiplies K_p = 1 and K_d = B_h/B_a of eq. (18); 1 is the paper's loop.
+    /// Multiplies K_p = 1 and K_d of eq. (18); 1 is the paper's loop.
     pub interaction_gain: f64,
+    /// K_d of eq. (18): `"eq18"` for the paper's B_h/B_a of each mode, or
+    /// one number [s] for every mode.
+    pub derivative_gain: DerivativeGain,
     /// Fraction (0–1) of the link's own dynamics `J_r φ̈_r + B_r φ̇_r` added
     /// to τ_r^d as feed-forward; 0 is the paper's loop.
     pub link_feedforward: f64,
@@ -233,6 +236,29 @@ pub struct Outer {
     /// paper's design, where τ_r^d is an external reference and the outer
     /// loop is not covered by any proof.
     pub in_design: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(untagged, expecting = "\"eq18\" or a non-negative number of seconds")]
+pub enum DerivativeGain {
+    Word(DerivativeWord),
+    Value(f64),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum DerivativeWord {
+    Eq18,
+}
+
+impl Subject {
+    /// K_d of the outer loop in mode `a`.
+    pub fn outer_kd(&self, a: usize) -> f64 {
+        match self.outer.derivative_gain {
+            DerivativeGain::Word(DerivativeWord::Eq18) => self.human.b_h[a] / self.attachment.b_a,
+            DerivativeGain::Value(v) => v,
+        }
+    }
 }
 
 /// IMU estimator (Algorithm 1).
@@ -263,8 +289,17 @@ pub struct Gait {
     pub min_dwell_s: f64,
     pub stuck_timeout_s: f64,
     pub accel_lowpass_hz: f64,
+    /// Robust variant: heel strike when the foot rate rises through this level [rad/s].
     pub heel_strike_gyro_rad_s: f64,
+    /// Robust variant: toe off when the foot rate falls through this level after the push-off [rad/s].
     pub toe_off_gyro_rad_s: f64,
+    /// Robust variant: the push-off must first lift the foot rate above this level [rad/s].
+    pub push_off_gyro_rad_s: f64,
+    /// Robust variant: LR and MSt end at these fractions of the stride period after heel strike.
+    pub lr_end_fraction: f64,
+    pub mst_end_fraction: f64,
+    /// Robust variant: ISW ends at this fraction of the swing after toe off.
+    pub isw_end_fraction: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -449,6 +484,9 @@ impl Subject {
         v.rule("recursion.max_iterations", rec.max_iterations >= 1, "must be at least 1");
         v.positive("outer.derivative_cutoff_hz", self.outer.derivative_cutoff_hz);
         v.positive("outer.interaction_gain", self.outer.interaction_gain);
+        if let DerivativeGain::Value(kd) = self.outer.derivative_gain {
+            v.rule("outer.derivative_gain", kd.is_finite() && kd >= 0.0, "must be \"eq18\" or a non-negative number of seconds");
+        }
         v.rule("outer.link_feedforward", (0.0..=1.0).contains(&self.outer.link_feedforward), "must be within 0 and 1");
         self.validate_runtime(&mut v);
         v.finish()
@@ -581,6 +619,14 @@ impl Subject {
         v.non_negative("gait.accel_lowpass_hz", g.accel_lowpass_hz);
         v.finite("gait.heel_strike_gyro_rad_s", g.heel_strike_gyro_rad_s);
         v.finite("gait.toe_off_gyro_rad_s", g.toe_off_gyro_rad_s);
+        v.rule("gait.push_off_gyro_rad_s", g.push_off_gyro_rad_s > g.toe_off_gyro_rad_s, "must exceed gait.toe_off_gyro_rad_s");
+        v.rule(
+            "gait.lr_end_fraction",
+            g.lr_end_fraction > 0.0 && g.lr_end_fraction < g.mst_end_fraction,
+            "must be above 0 and below gait.mst_end_fraction",
+        );
+        v.rule("gait.mst_end_fraction", g.mst_end_fraction < 1.0, "must be below 1");
+        v.rule("gait.isw_end_fraction", g.isw_end_fraction > 0.0 && g.isw_end_fraction < 1.0, "must be within 0 and 1");
         let l = &self.limits;
         for (k, x) in [
             ("limits.max_motor_velocity_rad_s", l.max_motor_velocity_rad_s),

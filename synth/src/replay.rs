@@ -144,12 +144,16 @@ pub struct Calibration {
     pub swing_peak_rad_s: f32,
 }
 
-/// Propose thresholds from a walking trial:
-/// - toe off at 30 % of the median swing peak of the foot rate (robust to
-///   slow and fast walking, above stance noise),
-/// - heel strike at the zero crossing,
+/// Propose the detector's settings from an unlabelled walking trial:
+/// - heel strike at the rising zero crossing of the foot rate and toe off
+///   at its falling zero crossing after the push-off (where gaitmap's
+///   motion-capture events fall on real foot IMUs), push-off at half the
+///   median stance peak;
+/// - LR and MSt ends at 10 % and 30 % of the stride, ISW at a third of the
+///   swing (Perry's normal-gait fractions: only labels can do better, see
+///   [`calibrate_labelled`]);
 /// - R1 at the 90th percentile of |ankle acceleration| over the trial and
-///   R2 = 0.4 R1 (Algorithm 2 needs R2 < R1),
+///   R2 = 0.4 R1 (Algorithm 2 needs R2 < R1);
 /// - stuck timeout at three median strides, min dwell at 4 % of a stride.
 pub fn calibrate(g: &Gains, rows: &[Row]) -> Result<Calibration, String> {
     let replayed = replay(g, &g.gait, rows);
@@ -180,9 +184,7 @@ pub fn calibrate(g: &Gains, rows: &[Row]) -> Result<Calibration, String> {
     let stride_s = percentile(&mut strides, 0.5);
     let mut acc: Vec<f32> = replayed.iter().map(|r| r.ankle_acceleration.abs()).collect();
     let r1 = percentile(&mut acc, 0.9).max(0.1);
-    let mut gait = g.gait;
-    gait.toe_off_gyro_rad_s = 0.3 * swing_peak;
-    gait.heel_strike_gyro_rad_s = 0.0;
+    let mut gait = unlabelled_events(&g.gait, &rates);
     gait.r1 = r1;
     gait.r2 = 0.4 * r1;
     gait.stuck_timeout_s = 3.0 * stride_s;
@@ -190,17 +192,129 @@ pub fn calibrate(g: &Gains, rows: &[Row]) -> Result<Calibration, String> {
     Ok(Calibration { gait, strides: peaks.len(), stride_s, swing_peak_rad_s: swing_peak })
 }
 
-/// The calibration as a `[gait]` section to paste into the subject file.
-pub fn calibration_toml(c: &Calibration) -> String {
-    let g = &c.gait;
+/// A `[gait]` section to paste into the subject file.
+pub fn gait_toml(g: &GaitConfig) -> String {
     let variant = match g.variant {
         exo_runtime::artifact::GaitVariant::Paper => "paper",
         exo_runtime::artifact::GaitVariant::Robust => "robust",
     };
     format!(
-        "# proposed by exo-synth calibrate-gait from {} strides (median stride {:.3} s, swing peak {:.2} rad/s)\n[gait]\nvariant = \"{variant}\"\nr1 = {:.3}\nr2 = {:.3}\nmin_dwell_s = {:.3}\nstuck_timeout_s = {:.3}\naccel_lowpass_hz = {:.1}\nheel_strike_gyro_rad_s = {:.2}\ntoe_off_gyro_rad_s = {:.2}\n",
-        c.strides, c.stride_s, c.swing_peak_rad_s, g.r1, g.r2, g.min_dwell_s, g.stuck_timeout_s, g.accel_lowpass_hz, g.heel_strike_gyro_rad_s, g.toe_off_gyro_rad_s
+        "[gait]\nvariant = \"{variant}\"\nr1 = {:.3}\nr2 = {:.3}\nmin_dwell_s = {:.3}\nstuck_timeout_s = {:.3}\naccel_lowpass_hz = {:.1}\nheel_strike_gyro_rad_s = {:.3}\ntoe_off_gyro_rad_s = {:.3}\npush_off_gyro_rad_s = {:.3}\nlr_end_fraction = {:.4}\nmst_end_fraction = {:.4}\nisw_end_fraction = {:.4}\n",
+        g.r1, g.r2, g.min_dwell_s, g.stuck_timeout_s, g.accel_lowpass_hz, g.heel_strike_gyro_rad_s, g.toe_off_gyro_rad_s, g.push_off_gyro_rad_s, g.lr_end_fraction, g.mst_end_fraction, g.isw_end_fraction
     )
+}
+
+/// The calibration as a `[gait]` section to paste into the subject file.
+pub fn calibration_toml(c: &Calibration) -> String {
+    let g = &c.gait;
+    format!(
+        "# proposed by exo-synth calibrate-gait from {} strides (median stride {:.3} s, swing peak {:.2} rad/s)\n{}",
+        c.strides,
+        c.stride_s,
+        c.swing_peak_rad_s,
+        gait_toml(g)
+    )
+}
+
+/// The robust detector's events without labels, from the foot rate alone:
+/// heel strike and toe off at the zero crossings, push-off at half the
+/// median stance peak (the largest rate between two swings), and Perry's
+/// normal-gait fractions for the timed boundaries.
+pub fn unlabelled_events(gait: &GaitConfig, rates: &[f32]) -> GaitConfig {
+    let mut stance_peaks: Vec<f32> = Vec::new();
+    let mut current = f32::MIN;
+    let mut swinging = false;
+    for &w in rates {
+        if w < -1.0 {
+            if !swinging && current > f32::MIN {
+                stance_peaks.push(current);
+            }
+            swinging = true;
+            current = f32::MIN;
+        } else {
+            if w > -0.2 {
+                swinging = false;
+            }
+            if !swinging {
+                current = current.max(w);
+            }
+        }
+    }
+    let stance_peak = if stance_peaks.is_empty() { 1.0 } else { percentile(&mut stance_peaks, 0.5) };
+    GaitConfig {
+        toe_off_gyro_rad_s: 0.0,
+        heel_strike_gyro_rad_s: 0.0,
+        push_off_gyro_rad_s: (0.5 * stance_peak).max(0.2),
+        lr_end_fraction: 0.10,
+        mst_end_fraction: 0.30,
+        isw_end_fraction: 1.0 / 3.0,
+        ..*gait
+    }
+}
+
+/// Calibrate the robust detector's levels and timing from a trial with the
+/// true phase of every sample (motion capture, or a simulated trial):
+/// - heel strike and toe off: the median over strides of the filtered foot
+///   rate midway between the last sample before and the first sample of the
+///   true event, so the detector's level crossing lands on the event;
+/// - push-off: halfway between the toe-off level and the median stance peak;
+/// - LR and MSt ends: the median fractions of the stride period after heel
+///   strike; ISW end: the median fraction of the swing after toe off.
+///
+/// Every stride must show the five phases in order; at least 3 strides.
+pub fn calibrate_labelled(gait: &GaitConfig, rates: &[f32], phases: &[usize], dt: f32) -> Result<GaitConfig, String> {
+    if rates.len() != phases.len() {
+        return Err(format!("{} rates but {} phase labels", rates.len(), phases.len()));
+    }
+    if let Some(i) = rates.iter().position(|r| !r.is_finite()) {
+        return Err(format!("foot rate at sample {i} is not a number"));
+    }
+    let gain = exo_runtime::gait::smoothing(gait, dt);
+    let mut filtered = Vec::with_capacity(rates.len());
+    let mut lp = rates.first().copied().unwrap_or(0.0);
+    for &r in rates {
+        lp += gain * (r - lp);
+        filtered.push(lp);
+    }
+    // First sample of each phase entry.
+    let entries = |to: usize| -> Vec<usize> { (1..phases.len()).filter(|&k| phases[k] == to && phases[k - 1] != to).collect() };
+    let (hs, lr_end, mst_end, to, isw_end) = (entries(0), entries(1), entries(2), entries(3), entries(4));
+    if hs.len() < 4 {
+        return Err(format!("found {} heel strikes in the labels; need at least 4 (3 whole strides)", hs.len()));
+    }
+    let mid = |k: usize| 0.5 * (filtered[k - 1] + filtered[k]);
+    let after = |list: &[usize], from: usize, before: usize| list.iter().copied().find(|&k| k > from && k < before);
+    let (mut hs_level, mut to_level, mut peaks, mut lr, mut mst, mut isw) = (vec![], vec![], vec![], vec![], vec![], vec![]);
+    for w in hs.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let period = (b - a) as f32;
+        let (Some(l), Some(m), Some(t), Some(i)) = (after(&lr_end, a, b), after(&mst_end, a, b), after(&to, a, b), after(&isw_end, a, b))
+        else {
+            return Err(format!("the stride starting at sample {a} does not show all five phases"));
+        };
+        if !(l < m && m < t && t < i) {
+            return Err(format!("the stride starting at sample {a} has its phases out of order"));
+        }
+        hs_level.push(mid(b));
+        to_level.push(mid(t));
+        peaks.push(filtered[l..t].iter().copied().fold(f32::MIN, f32::max));
+        // Half a sample early, so the detector's `t ≥ fraction × period` fires on the labelled sample.
+        lr.push(((l - a) as f32 - 0.5) / period);
+        mst.push(((m - a) as f32 - 0.5) / period);
+        isw.push(((i - t) as f32 - 0.5) / (b - t) as f32);
+    }
+    let mut g = *gait;
+    g.heel_strike_gyro_rad_s = median(&mut hs_level);
+    g.toe_off_gyro_rad_s = median(&mut to_level);
+    g.push_off_gyro_rad_s = g.toe_off_gyro_rad_s + 0.5 * (median(&mut peaks) - g.toe_off_gyro_rad_s).max(0.2);
+    g.lr_end_fraction = median(&mut lr);
+    g.mst_end_fraction = median(&mut mst);
+    g.isw_end_fraction = median(&mut isw);
+    Ok(g)
+}
+
+fn median(v: &mut [f32]) -> f32 {
+    percentile(v, 0.5)
 }
 
 #[cfg(test)]

@@ -166,7 +166,35 @@ fn replay_and_calibrate_gait_on_a_synthetic_walk() {
     let o = exo(&["calibrate-gait", trial.to_str().unwrap(), "--artifact", gains.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));
     let toml = String::from_utf8_lossy(&o.stdout);
-    assert!(toml.contains("[gait]") && toml.contains("toe_off_gyro_rad_s = 1.50"), "{toml}");
+    // Unlabelled: zero-crossing events, Perry's fractions; no push-off in
+    // this profile, so its level falls to the 0.2 rad/s floor.
+    for line in [
+        "[gait]",
+        "toe_off_gyro_rad_s = 0.000",
+        "heel_strike_gyro_rad_s = 0.000",
+        "push_off_gyro_rad_s = 0.200",
+        "lr_end_fraction = 0.1000",
+    ] {
+        assert!(toml.contains(line), "{line} missing: {toml}");
+    }
+    // Labelled, from the simulated gait: the values committed in gains/paper.toml.
+    let o = exo(&["calibrate-gait", "--simulated", "--artifact", gains.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let sim = String::from_utf8_lossy(&o.stdout);
+    let committed = std::fs::read_to_string(root().join("gains/paper.toml")).unwrap();
+    for key in
+        ["heel_strike_gyro_rad_s", "toe_off_gyro_rad_s", "push_off_gyro_rad_s", "lr_end_fraction", "mst_end_fraction", "isw_end_fraction"]
+    {
+        let value = |text: &str| {
+            text.lines()
+                .find(|l| l.starts_with(key))
+                .and_then(|l| l.split('=').nth(1))
+                .and_then(|v| v.split('#').next())
+                .map(|v| v.trim().parse::<f64>().unwrap())
+        };
+        let (a, b) = (value(&sim).unwrap(), value(&committed).unwrap());
+        assert!((a - b).abs() < 1e-3, "{key}: calibrated {a}, committed {b}");
+    }
     assert!(toml.contains("stuck_timeout_s = 3.600"), "three 1.2 s strides: {toml}");
     // A bad row is named.
     let bad = dir.join("bad.csv");

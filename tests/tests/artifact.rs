@@ -28,6 +28,14 @@ fn synthesised_gains_arrive_intact_in_the_runtime() {
     for (a, m) in g.modes.iter().enumerate() {
         assert_eq!(m.name.as_str(), s.human.modes[a]);
         assert_eq!(m.k, d.k_f32[a]);
+        // paper.toml fixes one K_d for every mode (its [outer] comment says why).
+        assert!((m.outer_kd - 0.12).abs() < 1e-7, "outer.derivative_gain = 0.12");
+    }
+    // With "eq18" each mode carries the paper's K_d = B_h / B_a.
+    let mut eq18 = s.clone();
+    eq18.outer.derivative_gain = exo_synth::params::DerivativeGain::Word(exo_synth::params::DerivativeWord::Eq18);
+    let g18 = artifact::decode(&exo_synth::artifact::encode(&exo_synth::design::compile(&eq18).unwrap()).unwrap()).unwrap();
+    for (a, m) in g18.modes.iter().enumerate() {
         assert!((m.outer_kd as f64 - s.human.b_h[a] / s.attachment.b_a).abs() < 1e-7, "eq. (18): K_d = B_h/B_a");
     }
     assert_eq!(artifact::digest(&bytes).unwrap(), s.digest());

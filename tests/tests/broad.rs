@@ -108,7 +108,7 @@ fn inclination_rmse_on_the_broad_trials() {
     for (trial, bound) in TRIALS.iter().zip(bounds) {
         let path = dir.join(format!("{trial}.csv"));
         let (paper, best, gyro) = (rmse(&paper_estimator(), &path), rmse(&tuned(), &path), rmse(&gyro_only, &path));
-        println!("{trial}: inclination RMSE, lab parameters {paper:.2}°, tuned {best:.2}°, gyro only {gyro:.2}°");
+        println!("{trial}: inclination RMSE, paper.gains {paper:.2}°, tuned {best:.2}°, gyro only {gyro:.2}°");
         assert!(best < bound, "{trial}: {best:.3}° ≥ {bound}°");
         assert!(best < gyro, "{trial}: the accelerometer correction must beat gyro integration ({best:.2}° vs {gyro:.2}°)");
     }

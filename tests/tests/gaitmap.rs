@@ -38,6 +38,10 @@ fn heel_strikes_match_motion_capture_within_20_ms() {
     let rate_hz = 204.8;
     for foot in ["left", "right"] {
         let col = header.iter().position(|h| *h == format!("{foot}_gyr_y")).unwrap();
+        // This wearer's detector: the unlabelled calibration of his own
+        // foot rate (zero-crossing events), as `exo-synth calibrate-gait` does.
+        let rates: Vec<f32> = rows.iter().map(|r| r[col] as f32).collect();
+        let cfg = exo_synth::replay::unlabelled_events(&cfg, &rates);
         let mut d = GaitDetector::new();
         let mut detected = Vec::new();
         for (i, r) in rows.iter().enumerate() {

@@ -69,8 +69,8 @@ fn largest_mismatch(variant: Variant) -> f64 {
         let c = continuous(&design, variant);
         for i in 0..7 {
             let mut model = c.b[(i, 0)] * u.omega_cmd + c.g[(i, 0)] * u.dphi_eq;
-            for j in 0..7 {
-                model += c.f[(i, j)] * q0[j];
+            for (j, qj) in q0.iter().enumerate() {
+                model += c.f[(i, j)] * qj;
             }
             let numeric = (q1[i] - q0[i]) / h;
             worst = worst.max((model - numeric).abs() / numeric.abs().max(1.0));
