@@ -111,6 +111,7 @@ fn ticks(c: &mut Criterion) {
             let inp = supervisor::Inputs {
                 now_us: k * 5000,
                 last_sample_us: [Some(k * 5000); Source::COUNT],
+                invalid: [false; Source::COUNT],
                 measured: Measured { tau_i: 0.3, ..Measured::default() },
                 gait_stuck: false,
                 drive_fault: false,

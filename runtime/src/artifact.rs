@@ -227,6 +227,9 @@ pub struct Limits {
     pub max_joint_velocity_rad_s: f32,
     /// A source older than this is stale [s].
     pub stale_after_s: f32,
+    /// An IMU or F/T source that sends this many bit-identical samples in a
+    /// row is frozen (real sensors always carry noise); 0 disables the check.
+    pub max_identical_samples: u16,
 }
 
 /// CiA 402 velocity command path on the EPOS.

@@ -145,6 +145,13 @@ impl Controller {
         self.mode = None;
     }
 
+    /// Repeat the last command without touching any state: for a tick whose
+    /// drive sample did not arrive (integrating against a stale τ_r would
+    /// wind the command up while the supervisor waits out its stale limit).
+    pub fn hold(&self) -> ControlOutput {
+        ControlOutput { command: self.last_command, unlimited: self.last_command, ..ControlOutput::default() }
+    }
+
     /// One control step in Markov mode `mode` (an index into `g.modes`; an
     /// out-of-range index keeps the previous mode, or mode 0).
     pub fn step(&mut self, g: &Gains, mode: usize, m: &Measured) -> ControlOutput {

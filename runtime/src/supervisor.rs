@@ -48,6 +48,9 @@ pub enum Reason {
     Stale(Source),
     /// A sample time lies in the future of the tick's clock.
     TimeFromTheFuture(Source),
+    /// The newest sample of a source is not a number, or the source is
+    /// frozen (`limits.max_identical_samples` bit-identical samples in a row).
+    InvalidSample(Source),
     /// A measured value is NaN or infinite.
     NonFinite,
     /// |τ_i| above `limits.max_tau_i_nm`.
@@ -75,6 +78,8 @@ pub struct Inputs {
     pub now_us: u64,
     /// Time of the newest sample of each source [µs], indexed by [`Source`].
     pub last_sample_us: [Option<u64>; Source::COUNT],
+    /// The source's newest sample is non-finite or the source is frozen.
+    pub invalid: [bool; Source::COUNT],
     pub measured: Measured,
     /// From the gait detector.
     pub gait_stuck: bool,
@@ -120,6 +125,9 @@ pub fn check(limits: &Limits, inputs: &Inputs) -> Option<Reason> {
             Some(t) if t > inputs.now_us => return Some(Reason::TimeFromTheFuture(source)),
             Some(t) if inputs.now_us - t > stale_us => return Some(Reason::Stale(source)),
             Some(_) => {}
+        }
+        if inputs.invalid[source as usize] {
+            return Some(Reason::InvalidSample(source));
         }
     }
     let m = &inputs.measured;
@@ -214,6 +222,7 @@ mod tests {
         Inputs {
             now_us,
             last_sample_us: [Some(now_us); Source::COUNT],
+            invalid: [false; Source::COUNT],
             measured: Measured { tau_r: 1.0, motor_velocity: 10.0, tau_i: 0.5, dphi_r: 0.5, phi_r: 0.2, dphi_h: 0.5, phi_h: 0.21 },
             gait_stuck: false,
             drive_fault: false,
@@ -274,6 +283,15 @@ mod tests {
         let mut i = healthy(1_000_000);
         i.last_sample_us[0] = Some(1_000_000 - 20_000);
         assert_eq!(s.step(&l, &i, 1.0).state, State::Running);
+    }
+
+    #[test]
+    fn an_invalid_sample_of_any_source_stops_the_robot() {
+        for source in Source::ALL {
+            let mut i = healthy(1_000_000);
+            i.invalid[source as usize] = true;
+            assert_stops(i, Reason::InvalidSample(source));
+        }
     }
 
     #[test]

@@ -102,6 +102,15 @@ pub struct Leg {
     controller: Controller,
     supervisor: Supervisor,
     last_tick_us: Option<u64>,
+    /// Per source: consecutive bit-identical samples, and whether the newest
+    /// sample is invalid (non-finite, or frozen).
+    identical: [u16; Source::COUNT],
+    invalid: [bool; Source::COUNT],
+}
+
+/// Whether every value is finite.
+fn finite(values: &[f32]) -> bool {
+    values.iter().all(|v| v.is_finite())
 }
 
 impl Leg {
@@ -116,7 +125,18 @@ impl Leg {
             controller: Controller::new(kind),
             supervisor: Supervisor::new(),
             last_tick_us: None,
+            identical: [0; Source::COUNT],
+            invalid: [false; Source::COUNT],
         }
+    }
+
+    /// Judge a new sample of `source`: invalid when not finite, or when it is
+    /// the `max_identical`-th bit-identical sample in a row (0: no check).
+    fn judge(&mut self, source: Source, finite: bool, same_as_last: bool, max_identical: u16) {
+        let i = source as usize;
+        self.identical[i] = if same_as_last { self.identical[i].saturating_add(1) } else { 0 };
+        let frozen = max_identical > 0 && self.identical[i] + 1 >= max_identical;
+        self.invalid[i] = !finite || frozen;
     }
 
     /// Estimator: new IMU samples through their filters; knee and ankle kinematics.
@@ -124,6 +144,9 @@ impl Leg {
         let cfg = &g.estimator;
         for i in 0..IMUS {
             if let Some(s) = inputs.imu[i] {
+                let same = self.last_imu[i].is_some_and(|p| p.gyro == s.gyro && p.acc == s.acc);
+                let source = [Source::ThighImu, Source::ShankImu, Source::FootImu][i];
+                self.judge(source, finite(&s.gyro) && finite(&s.acc), same, g.limits.max_identical_samples);
                 let dt = match self.last_imu[i] {
                     Some(p) if s.t_us > p.t_us => (s.t_us - p.t_us) as f32 * 1e-6,
                     _ => 1.0 / cfg.imu_rate_hz,
@@ -149,10 +172,14 @@ impl Leg {
             _ => g.ts_s,
         };
         self.last_tick_us = Some(now_us);
-        if inputs.force_torque.is_some() {
+        if let Some(f) = inputs.force_torque {
+            let same = self.last_ft.is_some_and(|p| p.tau_i == f.tau_i);
+            self.judge(Source::ForceTorque, f.tau_i.is_finite(), same, g.limits.max_identical_samples);
             self.last_ft = inputs.force_torque;
         }
-        if inputs.drive.is_some() {
+        if let Some(d) = inputs.drive {
+            // Encoders legitimately repeat at rest: only finiteness is judged.
+            self.judge(Source::Drive, finite(&[d.motor_position, d.motor_velocity, d.link_angle, d.link_velocity]), false, 0);
             self.last_drive = inputs.drive;
         }
         let (_, knee_angle, knee_velocity, ankle_acceleration) = self.estimate(g, inputs);
@@ -176,7 +203,9 @@ impl Leg {
         // The controller runs only while its command can go out; otherwise it
         // idles (filters warm, integral and command at zero).
         let will_run = matches!(self.supervisor.state(), State::Running) || (self.supervisor.state() == State::Ready && start);
-        let control = if will_run {
+        let control = if will_run && inputs.drive.is_none() && self.last_drive.is_some() {
+            self.controller.hold()
+        } else if will_run {
             self.controller.step(g, inputs.mode.map_or(gait.phase.index(), usize::from), &measured)
         } else {
             self.controller.idle(g, &measured);
@@ -192,6 +221,7 @@ impl Leg {
         let sup_inputs = supervisor::Inputs {
             now_us,
             last_sample_us: stamps,
+            invalid: self.invalid,
             measured,
             gait_stuck: gait.stuck && inputs.mode.is_none(),
             drive_fault: drive.fault,
@@ -240,14 +270,61 @@ mod tests {
         crate::artifact::decode(include_bytes!("../../gains/paper.gains")).unwrap()
     }
 
+    /// Standing still, with the least-significant-bit noise every real sensor has.
     fn standing(t_us: u64) -> LegInputs {
-        let imu = ImuSample { t_us, gyro: [0.0; 3], acc: [0.0, 0.0, 9.81] };
+        let lsb = 1e-4 * ((t_us / 5000) % 3) as f32;
+        let imu = ImuSample { t_us, gyro: [lsb, 0.0, 0.0], acc: [0.0, 0.0, 9.81 + lsb] };
         LegInputs {
             imu: [Some(imu); IMUS],
-            force_torque: Some(ForceTorqueSample { t_us, tau_i: 0.0 }),
+            force_torque: Some(ForceTorqueSample { t_us, tau_i: lsb }),
             drive: Some(DriveSample { t_us, ..DriveSample::default() }),
             mode: None,
         }
+    }
+
+    /// Run one leg to `Running`, then feed `broken(k)` from tick k = 0 on and
+    /// return (ticks until the safe stop, reason).
+    fn ticks_to_stop(broken: impl Fn(u64, LegInputs) -> LegInputs) -> (u64, Option<supervisor::Reason>) {
+        let g = gains();
+        let mut leg = Leg::new(ControllerKind::Markovian);
+        leg.step(&g, 5000, &standing(5000), false, false);
+        assert_eq!(leg.step(&g, 10000, &standing(10000), true, false).supervisor.state, State::Running);
+        for k in 0..100u64 {
+            let now = 15000 + k * 5000;
+            let o = leg.step(&g, now, &broken(k, standing(now)), false, false);
+            if o.supervisor.state != State::Running {
+                assert_eq!(o.command, 0.0, "the safe command leaves in the stopping tick");
+                return (k, o.supervisor.latched);
+            }
+        }
+        (u64::MAX, None)
+    }
+
+    #[test]
+    fn a_non_finite_imu_sample_stops_the_robot_in_the_same_tick() {
+        // The filter would skip it and the knee estimate stay finite: the
+        // sample itself must be judged.
+        use supervisor::{Reason, Source};
+        let (k, reason) = ticks_to_stop(|_, mut i| {
+            if let Some(s) = i.imu[1].as_mut() {
+                s.gyro[1] = f32::NAN;
+            }
+            i
+        });
+        assert_eq!((k, reason), (0, Some(Reason::InvalidSample(Source::ShankImu))));
+    }
+
+    #[test]
+    fn a_frozen_force_torque_sensor_stops_the_robot() {
+        use supervisor::{Reason, Source};
+        let g = gains();
+        let (k, reason) = ticks_to_stop(|_, mut i| {
+            i.force_torque = i.force_torque.map(|f| ForceTorqueSample { tau_i: 0.25, ..f });
+            i
+        });
+        // The first frozen sample starts the count: stopped on the max-th identical one.
+        assert_eq!(reason, Some(Reason::InvalidSample(Source::ForceTorque)));
+        assert_eq!(k + 1, g.limits.max_identical_samples as u64);
     }
 
     #[test]

@@ -2,6 +2,7 @@
 //! cascade, supervisor) → drive → world, every 5 ms, with the plant
 //! integrated by RK4 at 1 kHz in between.
 
+use crate::faults::{Fault, Injector};
 use crate::human;
 use crate::metrics::Metrics;
 use crate::motion::{Free, Gait, Motion, MotionSample, GAIT_PERIOD_S};
@@ -53,6 +54,8 @@ pub struct Setup {
     pub impedance_time_constant_s: f64,
     /// Keep every sample (for plots).
     pub record: bool,
+    /// A fault injected at a time [s] (the fault campaign).
+    pub fault: Option<(Fault, f64)>,
 }
 
 impl Setup {
@@ -69,6 +72,7 @@ impl Setup {
             // Activation/deactivation of knee muscles: 20–60 ms (e.g. Zajac 1989).
             impedance_time_constant_s: 0.04,
             record: false,
+            fault: None,
         }
     }
 }
@@ -98,12 +102,30 @@ pub struct Stop {
     pub reason: String,
 }
 
+/// What an injected fault led to.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaultOutcome {
+    pub fault: Fault,
+    pub injected_s: f64,
+    /// The first tick whose inputs the fault changed [s].
+    pub effect_s: Option<f64>,
+    /// The first tick at or after the injection whose command was the safe one
+    /// from a latched stop, and the reason.
+    pub stopped_s: Option<f64>,
+    pub reason: Option<String>,
+    /// The largest |command| that left from the first affected tick on [rad/s].
+    pub max_command_after: f64,
+    /// The supervisor had already stopped the run before the injection.
+    pub already_stopped: bool,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Run {
     pub subject: Subject,
     pub metrics: Metrics,
     pub samples: Vec<Sample>,
     pub stop: Option<Stop>,
+    pub fault: Option<FaultOutcome>,
 }
 
 /// Run one experiment with the controller of artifact `g` on the world of
@@ -139,6 +161,16 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
     let mut m: MotionSample = motion.sample(0.0);
     let phi0 = m.knee[0];
     let mut s = State { phi_w: phi0, phi_r: phi0, phi_h: phi0, ..State::default() };
+    let mut injector = setup.fault.map(|(f, at)| Injector::new(f, (at * 1e6).round() as u64));
+    let mut outcome = setup.fault.map(|(fault, injected_s)| FaultOutcome {
+        fault,
+        injected_s,
+        effect_s: None,
+        stopped_s: None,
+        reason: None,
+        max_command_after: 0.0,
+        already_stopped: false,
+    });
     let mut impedance = subject.modes[m.mode.min(subject.modes.len() - 1)];
     let follow = if setup.impedance_time_constant_s > 0.0 { 1.0 - (-ts / setup.impedance_time_constant_s).exp() } else { 1.0 };
     for k in 0..ticks {
@@ -153,6 +185,9 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
         let now_us = (t * 1e6).round() as u64;
         let pose = segment_pose(&m, &s);
         let mut inputs = sensors.read(now_us, ts, &p, &s, &pose);
+        if let Some(inj) = injector.as_mut() {
+            inj.apply(now_us, &mut inputs);
+        }
         if setup.experiment == Experiment::Free {
             // A controller with fewer modes (the single-mode ablation) uses its last.
             inputs.mode = Some(m.mode.min(g.modes.len() - 1) as u8);
@@ -166,6 +201,22 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
             if let Some(reason) = out.supervisor.latched {
                 if matches!(out.supervisor.state, SupervisorState::SafeStop | SupervisorState::Fault) {
                     stop = Some(Stop { t, reason: format!("{reason:?}") });
+                }
+            }
+        }
+        if let (Some(o), Some(inj)) = (outcome.as_mut(), injector.as_ref()) {
+            if inj.active(now_us) && o.stopped_s.is_none() && stop.as_ref().is_some_and(|s: &Stop| s.t < o.injected_s) {
+                o.already_stopped = true;
+            }
+            if o.effect_s.is_none() {
+                o.effect_s = inj.first_effect_us.map(|us| us as f64 * 1e-6);
+            }
+            if inj.first_effect_us.is_some() {
+                o.max_command_after = o.max_command_after.max(command.abs());
+                let stopped = matches!(out.supervisor.state, SupervisorState::SafeStop | SupervisorState::Fault);
+                if stopped && o.stopped_s.is_none() {
+                    o.stopped_s = Some(t);
+                    o.reason = out.supervisor.latched.map(|r| format!("{r:?}"));
                 }
             }
         }
@@ -198,7 +249,8 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
                 command,
             });
         }
-        let phi_eq = human::equilibrium_for(&p, m.knee[0], m.knee[1], m.knee[2]);
+        let jerk = injector.as_ref().filter(|i| i.active(now_us)).map_or(0.0, |i| i.fault.intent_offset());
+        let phi_eq = human::equilibrium_for(&p, m.knee[0], m.knee[1], m.knee[2]) + jerk;
         let u = Input { omega_cmd: command, phi_eq, dphi_eq: m.knee[1] };
         s = p.step(&drive, &s, &u, ts, 5);
         if !s.phi_r.is_finite() || s.phi_r.abs() > 1e3 {
@@ -206,7 +258,7 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
             break;
         }
     }
-    Run { subject, metrics, samples, stop }
+    Run { subject, metrics, samples, stop, fault: outcome }
 }
 
 /// Segment angles of the synthesised IMUs: the thigh follows the hip curve,

@@ -6,9 +6,11 @@
 //! - [`world`]: the true subject, drawn away from the design (mismatch);
 //! - [`sensors`]: IMUs, F/T and encoders synthesised from the kinematics;
 //! - [`experiment`]: the closed loop through the runtime's tick;
+//! - [`faults`]: faults injected into it (the fault campaign);
 //! - [`metrics`]: Table II's per-phase statistics and the other figures.
 
 pub mod experiment;
+pub mod faults;
 pub mod human;
 pub mod metrics;
 pub mod motion;

@@ -127,6 +127,7 @@ pub fn gains(d: &Design) -> Gains {
             max_misalignment_rad: l.max_misalignment_rad as f32,
             max_joint_velocity_rad_s: l.max_joint_velocity_rad_s as f32,
             stale_after_s: l.stale_after_s as f32,
+            max_identical_samples: l.max_identical_samples,
         },
         can: rt::CanConfig {
             bitrate: c.bitrate,

@@ -101,6 +101,11 @@ enum Command {
         /// Search the PID baseline's gains (grid, seed 1) and print the best as TOML.
         #[arg(long)]
         tune_pid: bool,
+        /// Run the fault campaign instead: every fault class injected into
+        /// `--subjects` gait runs (default 20 when 1); prints time to the safe
+        /// state and the largest command after the fault.
+        #[arg(long)]
+        faults: bool,
         /// Print one JSON object on standard output instead of the tables.
         #[arg(long)]
         json: bool,
@@ -370,7 +375,21 @@ fn run(cli: Cli) -> Result<u8, Failure> {
             print!("{}", replay::calibration_toml(&c));
             Ok(0)
         }
-        Command::Simulate { file, sim, tune_pid, json } => {
+        Command::Simulate { file, sim, tune_pid, faults, json } => {
+            if faults {
+                let (gains, _) = read_artifact(&file)?;
+                let setup = sim.setup()?;
+                let seeds = if sim.subjects == 1 { 20 } else { sim.subjects };
+                let bar = progress_bar((exo_sim::faults::Fault::all().len() * seeds) as u64, json);
+                let rows = simulate::fault_campaign(&gains, &setup, seeds, &|| bar.inc(1));
+                bar.finish_and_clear();
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| input_error(e.to_string()))?);
+                } else {
+                    print!("{}", simulate::render_faults(&rows, seeds));
+                }
+                return Ok(0);
+            }
             if tune_pid {
                 let (gains, _) = read_artifact(&file)?;
                 let setup = sim.setup()?;

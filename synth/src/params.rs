@@ -320,6 +320,9 @@ pub struct Limits {
     pub max_misalignment_rad: f64,
     pub max_joint_velocity_rad_s: f64,
     pub stale_after_s: f64,
+    /// An IMU or F/T sending this many bit-identical samples in a row is
+    /// frozen (a stuck sensor: real ones always carry noise); 0 disables it.
+    pub max_identical_samples: u16,
 }
 
 /// Bus addresses.

@@ -512,3 +512,109 @@ pub fn markdown(r: &Report, source: &str, figures: &[String]) -> String {
     }
     out
 }
+
+/// One fault class over the campaign's seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultRow {
+    pub fault: String,
+    pub runs: usize,
+    pub detected: usize,
+    /// Ticks from the first tick the fault reached the runtime's inputs to
+    /// the safe state: median and worst.
+    pub ticks_median: f64,
+    pub ticks_worst: f64,
+    pub reasons: Vec<String>,
+    /// Largest |command| from the first affected tick on, and the artifact's limit [rad/s].
+    pub max_command_after: f64,
+    pub command_limit: f64,
+    /// Runs left out because the supervisor had stopped them before the injection.
+    pub excluded: usize,
+}
+
+/// The fault campaign: every class of [`exo_sim::faults::Fault`], injected
+/// at a random time (seeded, 5–25 s) into `seeds` simulated gait runs of
+/// 30 s with the Markovian controller, in parallel.
+pub fn fault_campaign(gains: &Gains, setup: &Setup, seeds: usize, progress: &(dyn Fn() + Sync)) -> Vec<FaultRow> {
+    use exo_sim::faults::Fault;
+    let faults = Fault::all();
+    let jobs: Vec<(usize, u64)> = (0..faults.len()).flat_map(|f| (0..seeds as u64).map(move |s| (f, s))).collect();
+    let outcomes: Vec<(usize, exo_sim::experiment::FaultOutcome)> = jobs
+        .par_iter()
+        .map(|&(f, s)| {
+            let seed = setup.seed + s;
+            let mut r = exo_sim::rng::Rng::new(seed ^ 0xFA17);
+            let at = 5.0 + 20.0 * r.uniform();
+            let run_setup = Setup { seed, seconds: 30.0, record: false, fault: Some((faults[f], at)), ..*setup };
+            let run = experiment::run(gains, gains, &run_setup, Actuation::Runtime(ControllerKind::Markovian));
+            progress();
+            (f, run.fault.expect("a fault was injected"))
+        })
+        .collect();
+    let ts = gains.ts_s as f64;
+    faults
+        .iter()
+        .enumerate()
+        .map(|(f, fault)| {
+            let all: Vec<&exo_sim::experiment::FaultOutcome> = outcomes.iter().filter(|(i, _)| *i == f).map(|(_, o)| o).collect();
+            let mine: Vec<&&exo_sim::experiment::FaultOutcome> = all.iter().filter(|o| !o.already_stopped).collect();
+            // Ticks from the first tick the fault changed the runtime's inputs.
+            let mut ticks: Vec<f64> =
+                mine.iter().filter_map(|o| o.stopped_s.map(|t| ((t - o.effect_s.unwrap_or(o.injected_s)) / ts).round() + 0.0)).collect();
+            ticks.sort_by(f64::total_cmp);
+            let mut reasons: Vec<String> = mine.iter().filter_map(|o| o.reason.clone()).collect();
+            reasons.sort();
+            reasons.dedup();
+            FaultRow {
+                fault: fault.name(),
+                runs: mine.len(),
+                detected: ticks.len(),
+                ticks_median: if ticks.is_empty() { f64::NAN } else { ticks[ticks.len() / 2] },
+                ticks_worst: ticks.last().copied().unwrap_or(f64::NAN),
+                reasons,
+                max_command_after: mine.iter().map(|o| o.max_command_after).fold(0.0, f64::max),
+                command_limit: gains.limits.max_motor_velocity_rad_s as f64,
+                excluded: all.len() - mine.len(),
+            }
+        })
+        .collect()
+}
+
+/// The campaign as a table.
+pub fn render_faults(rows: &[FaultRow], seeds: usize) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(out, "Fault campaign: each fault injected at a random time (5–25 s) into {seeds} simulated gait runs of 30 s (Markovian controller, T_s = 5 ms)");
+    let _ = writeln!(out, "{:24} {:>9} {:>13} {:>9}  {:>20}  reasons", "fault", "detected", "ticks median", "worst", "max |cmd| after");
+    let mut all_ok = true;
+    for r in rows {
+        let ok = r.detected == r.runs && r.max_command_after <= r.command_limit;
+        all_ok &= ok;
+        let _ = writeln!(
+            out,
+            "{:24} {:>4}/{:<4} {:>13} {:>9}  {:>10.0} (≤ {:.0})  {}{}",
+            r.fault,
+            r.detected,
+            r.runs,
+            r.ticks_median,
+            r.ticks_worst,
+            r.max_command_after,
+            r.command_limit,
+            r.reasons.join(", "),
+            if r.excluded > 0 { format!("  [{} run(s) already stopped before the fault, left out]", r.excluded) } else { String::new() }
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\nTicks count from the first tick whose inputs the fault changed; 0: the safe command leaves in that tick. Dropouts wait for limits.stale_after_s, frozen sensors for limits.max_identical_samples, a stopped gait for gait.stuck_timeout_s."
+    );
+    let _ = writeln!(
+        out,
+        "{}",
+        if all_ok {
+            "Every fault detected, no command beyond the limit."
+        } else {
+            "NOT every fault detected within the runs, or a command beyond the limit."
+        }
+    );
+    out
+}

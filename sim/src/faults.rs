@@ -1,0 +1,175 @@
+//! Faults injected into the simulated loop (the fault campaign): what the
+//! sensors or the wearer do wrong from a given time on.
+
+use exo_runtime::supervisor::Source;
+use exo_runtime::tick::{ImuSample, LegInputs, IMUS};
+
+/// One fault class.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// The source stops sending.
+    Dropout(Source),
+    /// The source keeps sending its last value with fresh time stamps.
+    Frozen(Source),
+    /// The source's values become NaN.
+    NonFinite(Source),
+    /// One absurd sample (gyro 60 rad/s, F/T 500 Nm, link encoder 30 rad/s).
+    Spike(Source),
+    /// The drive reports a fault (EMCY, fault state, lost heartbeat).
+    DriveFault,
+    /// The wearer stops walking: the foot rate goes flat (with sensor noise).
+    GaitStops,
+    /// The wearer jerks the knee: the intended angle jumps by 0.5 rad.
+    Jerk,
+}
+
+impl Fault {
+    /// Every class of the campaign, each source where it applies.
+    pub fn all() -> Vec<Fault> {
+        let mut v = Vec::new();
+        for s in Source::ALL {
+            v.push(Fault::Dropout(s));
+        }
+        for s in [Source::ThighImu, Source::ShankImu, Source::FootImu, Source::ForceTorque] {
+            v.push(Fault::Frozen(s));
+        }
+        for s in Source::ALL {
+            v.push(Fault::NonFinite(s));
+        }
+        for s in [Source::ShankImu, Source::ForceTorque, Source::Drive] {
+            v.push(Fault::Spike(s));
+        }
+        v.extend([Fault::DriveFault, Fault::GaitStops, Fault::Jerk]);
+        v
+    }
+
+    pub fn name(&self) -> String {
+        match self {
+            Fault::Dropout(s) => format!("dropout {s:?}"),
+            Fault::Frozen(s) => format!("frozen {s:?}"),
+            Fault::NonFinite(s) => format!("NaN {s:?}"),
+            Fault::Spike(s) => format!("spike {s:?}"),
+            Fault::DriveFault => "drive fault".into(),
+            Fault::GaitStops => "gait stops".into(),
+            Fault::Jerk => "wearer jerks 0.5 rad".into(),
+        }
+    }
+
+    /// Offset of the wearer's intended knee angle [rad] while active.
+    pub fn intent_offset(&self) -> f64 {
+        if *self == Fault::Jerk {
+            0.5
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Applies a fault to what the sensors sent, from `at_us` on.
+#[derive(Debug, Clone)]
+pub struct Injector {
+    pub fault: Fault,
+    pub at_us: u64,
+    frozen_imu: Option<ImuSample>,
+    frozen_ft: Option<f32>,
+    spiked: bool,
+    noise: u32,
+    /// The first time the fault changed what the runtime received [µs].
+    pub first_effect_us: Option<u64>,
+}
+
+impl Injector {
+    pub fn new(fault: Fault, at_us: u64) -> Self {
+        Self { fault, at_us, frozen_imu: None, frozen_ft: None, spiked: false, noise: 1, first_effect_us: None }
+    }
+
+    pub fn active(&self, now_us: u64) -> bool {
+        now_us >= self.at_us
+    }
+
+    /// Change `inputs` (just read from healthy sensors) as the fault dictates.
+    pub fn apply(&mut self, now_us: u64, inputs: &mut LegInputs) {
+        if !self.active(now_us) {
+            return;
+        }
+        let before = *inputs;
+        self.corrupt(inputs);
+        // A fault reaches the runtime when a sample it sent differs (or
+        // vanished); the wearer's jerk and a frozen first value count at once.
+        let changed = before != *inputs || matches!(self.fault, Fault::Jerk | Fault::Frozen(_) | Fault::Dropout(_));
+        if changed && self.first_effect_us.is_none() {
+            let has_sample = match self.fault {
+                Fault::Frozen(s) | Fault::Dropout(s) if (s as usize) < IMUS => before.imu[s as usize].is_some(),
+                _ => true,
+            };
+            if has_sample {
+                self.first_effect_us = Some(now_us);
+            }
+        }
+    }
+
+    fn corrupt(&mut self, inputs: &mut LegInputs) {
+        let imu_index = |s: Source| (s as usize) < IMUS;
+        match self.fault {
+            Fault::Dropout(s) if imu_index(s) => inputs.imu[s as usize] = None,
+            Fault::Dropout(Source::ForceTorque) => inputs.force_torque = None,
+            Fault::Dropout(_) => inputs.drive = None,
+            Fault::Frozen(s) => {
+                if imu_index(s) {
+                    if let Some(now) = inputs.imu[s as usize].as_mut() {
+                        let then = *self.frozen_imu.get_or_insert(*now);
+                        now.gyro = then.gyro;
+                        now.acc = then.acc;
+                    }
+                } else if let Some(now) = inputs.force_torque.as_mut() {
+                    now.tau_i = *self.frozen_ft.get_or_insert(now.tau_i);
+                }
+            }
+            Fault::NonFinite(s) if imu_index(s) => {
+                if let Some(i) = inputs.imu[s as usize].as_mut() {
+                    i.gyro[1] = f32::NAN;
+                }
+            }
+            Fault::NonFinite(Source::ForceTorque) => {
+                if let Some(f) = inputs.force_torque.as_mut() {
+                    f.tau_i = f32::NAN;
+                }
+            }
+            Fault::NonFinite(_) => {
+                if let Some(d) = inputs.drive.as_mut() {
+                    d.link_velocity = f32::NAN;
+                }
+            }
+            Fault::Spike(s) if !self.spiked => {
+                self.spiked = true;
+                if imu_index(s) {
+                    if let Some(i) = inputs.imu[s as usize].as_mut() {
+                        i.gyro[1] = 60.0;
+                    } else {
+                        self.spiked = false; // no IMU sample this tick: spike the next one
+                    }
+                } else if s == Source::ForceTorque {
+                    if let Some(f) = inputs.force_torque.as_mut() {
+                        f.tau_i = 500.0;
+                    }
+                } else if let Some(d) = inputs.drive.as_mut() {
+                    d.link_velocity = 30.0;
+                }
+            }
+            Fault::Spike(_) => {}
+            Fault::DriveFault => {
+                if let Some(d) = inputs.drive.as_mut() {
+                    d.fault = true;
+                }
+            }
+            Fault::GaitStops => {
+                if let Some(i) = inputs.imu[Source::FootImu as usize].as_mut() {
+                    // A standing foot: its rate is noise around zero.
+                    self.noise = self.noise.wrapping_mul(1664525).wrapping_add(1013904223);
+                    i.gyro[1] = ((self.noise >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * 0.02;
+                }
+            }
+            Fault::Jerk => {}
+        }
+    }
+}

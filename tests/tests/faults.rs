@@ -1,0 +1,46 @@
+//! The fault campaign in the simulated loop (gains/paper.gains, gait): every
+//! fault class is detected, the safe state follows within the bound its
+//! check allows, and no command beyond the artifact's limit ever leaves.
+
+use exo_sim::experiment::Setup;
+use exo_sim::faults::Fault;
+
+#[test]
+fn every_injected_fault_reaches_the_safe_state_in_time_and_no_command_exceeds_the_limit() {
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.gains")).unwrap();
+    let g = exo_runtime::decode(&bytes).unwrap();
+    let setup = Setup::new(exo_sim::experiment::Experiment::Gait, 30.0, 1);
+    let rows = exo_synth::simulate::fault_campaign(&g, &setup, 4, &|| {});
+    assert_eq!(rows.len(), Fault::all().len());
+    let ts = g.ts_s as f64;
+    // Bounds by check: value faults in the tick they arrive; a dropout after
+    // the stale limit; a frozen IMU after max_identical_samples at 100 Hz; a
+    // stopped gait after the stuck timeout (plus the phase it was in).
+    let stale = (g.limits.stale_after_s as f64 / ts).ceil();
+    let frozen_imu = (g.limits.max_identical_samples as f64 * 2.0).ceil();
+    let frozen_ft = g.limits.max_identical_samples as f64;
+    let stuck = ((g.gait.stuck_timeout_s as f64 + 1.4) / ts).ceil();
+    for r in &rows {
+        println!(
+            "{}: {}/{} detected, ticks {} / {}, max |cmd| {:.0}, {:?}",
+            r.fault, r.detected, r.runs, r.ticks_median, r.ticks_worst, r.max_command_after, r.reasons
+        );
+        assert!(r.runs >= 3, "{}: too few runs ({})", r.fault, r.runs);
+        assert_eq!(r.detected, r.runs, "{}: a fault went undetected", r.fault);
+        assert!(r.max_command_after <= r.command_limit, "{}: command {} beyond the limit", r.fault, r.max_command_after);
+        let bound = if r.fault.starts_with("dropout") {
+            stale
+        } else if r.fault.starts_with("frozen ForceTorque") {
+            frozen_ft
+        } else if r.fault.starts_with("frozen") {
+            frozen_imu
+        } else if r.fault == "gait stops" {
+            stuck
+        } else if r.fault.starts_with("wearer") {
+            1.0 // the jerk shows in the next tick's F/T sample
+        } else {
+            0.0
+        };
+        assert!(r.ticks_worst <= bound, "{}: safe state after {} ticks, bound {bound}", r.fault, r.ticks_worst);
+    }
+}
