@@ -377,7 +377,9 @@ mod tests {
         }
         let mut r = Rng(3);
         let mut running = 0usize;
-        for k in 1..20_000u64 {
+        // Miri interprets every instruction: a shorter run there, same checks.
+        let ticks = if cfg!(miri) { 400u64 } else { 20_000 };
+        for k in 1..ticks {
             let now = k * 5000;
             let mut legs = [LegInputs::default(); LEGS];
             for leg in &mut legs {
@@ -412,7 +414,7 @@ mod tests {
             }
         }
         // The sequence must exercise the running path, not only the stops.
-        assert!(running > 1000, "only {running} running ticks");
+        assert!(running as u64 > ticks / 20, "only {running} running ticks");
     }
 
     #[test]

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# A short smoke run of every fuzz target (cargo-fuzz, nightly): a few
+# seconds each from the committed seeds, in a scratch corpus so the repository
+# stays clean. Long runs: cd fuzz && cargo +nightly fuzz run TARGET -- -runs=10000000
+set -euo pipefail
+cd "$(dirname "$0")/../fuzz"
+if ! cargo +nightly fuzz --version >/dev/null 2>&1; then
+  echo "fuzz smoke SKIPPED: needs the nightly toolchain and cargo-fuzz (rustup toolchain install nightly; cargo install cargo-fuzz)"
+  exit 0
+fi
+scratch="$(mktemp -d)"
+trap 'rm -rf "$scratch"' EXIT
+for target in artifact_decode artifact_body subject_parse; do
+  mkdir -p "$scratch/$target"
+  cp corpus/"$target"/* "$scratch/$target"/
+  if ! cargo +nightly fuzz run -O "$target" "$scratch/$target" -- -runs=20000 -max_total_time=60 >"$scratch/$target.log" 2>&1; then
+    tail -40 "$scratch/$target.log"
+    echo "fuzz target $target FAILED (the crashing input is under fuzz/artifacts/$target/)"
+    exit 1
+  fi
+  echo "$target: $(grep -E '^Done' "$scratch/$target.log")"
+done
