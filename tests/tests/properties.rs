@@ -1,0 +1,97 @@
+//! Property tests (proptest, with shrinking): the artifact decoder never
+//! panics, encode → decode round-trips, and whatever the inputs the
+//! supervisor and the whole tick never let a command beyond the limits out.
+
+use exo_runtime::artifact::{self, Gains};
+use exo_runtime::control::{ControllerKind, Measured};
+use exo_runtime::supervisor::{self, Source, State, Supervisor};
+use exo_runtime::tick::{DriveSample, ForceTorqueSample, ImuSample, Leg, LegInputs};
+use proptest::prelude::*;
+
+fn paper() -> Gains {
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.gains")).unwrap();
+    exo_runtime::decode(&bytes).unwrap()
+}
+
+/// Any f32, with the hostile values over-represented.
+fn hostile_f32() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        3 => -1e3f32..1e3,
+        1 => Just(f32::NAN),
+        1 => Just(f32::INFINITY),
+        1 => Just(f32::NEG_INFINITY),
+        1 => any::<f32>(),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+    #[test]
+    fn the_decoder_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..1500)) {
+        let _ = exo_runtime::decode(&bytes);
+    }
+
+    #[test]
+    fn encode_then_decode_gives_the_same_gains(k in proptest::collection::vec(-1e4f32..1e4, 8), mode in 0usize..5, digest in any::<[u8; 32]>()) {
+        let mut g = paper();
+        g.modes[mode].k.copy_from_slice(&k);
+        let mut buf = [0u8; artifact::MAX_ARTIFACT_LEN];
+        let n = artifact::encode(&g, &digest, &mut buf).unwrap();
+        prop_assert_eq!(exo_runtime::decode(&buf[..n]).unwrap(), g);
+        prop_assert_eq!(artifact::digest(&buf[..n]).unwrap(), digest);
+    }
+
+    #[test]
+    fn the_supervisor_never_lets_a_command_beyond_the_limits_out(
+        steps in proptest::collection::vec((hostile_f32(), hostile_f32(), hostile_f32(), 0u64..40_000, any::<bool>(), any::<bool>(), any::<bool>(), hostile_f32()), 1..120)
+    ) {
+        let g = paper();
+        let mut s = Supervisor::new();
+        let mut now = 0u64;
+        for (tau_i, tau_r, dphi_h, age, start, reset, stuck, requested) in steps {
+            now += 5000;
+            let inputs = supervisor::Inputs {
+                now_us: now,
+                last_sample_us: [Some(now.saturating_sub(age)); Source::COUNT],
+                invalid: [false; Source::COUNT],
+                measured: Measured { tau_i, tau_r, dphi_h, ..Measured::default() },
+                gait_stuck: stuck,
+                drive_fault: false,
+                start,
+                reset,
+            };
+            let d = s.step(&g.limits, &inputs, requested);
+            prop_assert!(d.command.is_finite());
+            prop_assert!(d.command.abs() <= g.limits.max_motor_velocity_rad_s);
+            if d.state != State::Running {
+                prop_assert_eq!(d.command, 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn the_tick_never_lets_a_command_beyond_the_limits_out(
+        steps in proptest::collection::vec((hostile_f32(), hostile_f32(), hostile_f32(), hostile_f32(), any::<bool>(), 0u8..8), 1..150)
+    ) {
+        let g = paper();
+        let mut leg = Leg::new(ControllerKind::Markovian);
+        let step = g.limits.max_motor_slew_rad_s2 * g.ts_s;
+        let mut last = 0.0f32;
+        for (k, (a, b, c, d, start, missing)) in steps.into_iter().enumerate() {
+            let t_us = 5000 * (k as u64 + 1);
+            let imu = ImuSample { t_us, gyro: [a, 0.1, c], acc: [b, 0.0, 9.81] };
+            let inputs = LegInputs {
+                imu: [Some(imu), (missing & 1 == 0).then_some(imu), Some(imu)],
+                force_torque: (missing & 2 == 0).then_some(ForceTorqueSample { t_us, tau_i: a }),
+                drive: (missing & 4 == 0).then_some(DriveSample { t_us, motor_position: b, motor_velocity: c, link_angle: d, link_velocity: a, fault: false }),
+                mode: None,
+            };
+            let o = leg.step(&g, t_us, &inputs, start, false);
+            prop_assert!(o.command.is_finite());
+            prop_assert!(o.command.abs() <= g.limits.max_motor_velocity_rad_s);
+            prop_assert!((o.command - last).abs() <= step * 1.0001 + 1e-3, "slew: {} after {}", o.command, last);
+            last = o.command;
+        }
+    }
+}
