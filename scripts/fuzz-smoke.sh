@@ -10,9 +10,9 @@ if ! cargo +nightly fuzz --version >/dev/null 2>&1; then
 fi
 scratch="$(mktemp -d)"
 trap 'rm -rf "$scratch"' EXIT
-for target in artifact_decode artifact_body subject_parse; do
+for target in artifact_decode artifact_body can_frames subject_parse; do
   mkdir -p "$scratch/$target"
-  cp corpus/"$target"/* "$scratch/$target"/
+  cp corpus/"$target"/* "$scratch/$target"/ 2>/dev/null || true
   if ! cargo +nightly fuzz run -O "$target" "$scratch/$target" -- -runs=20000 -max_total_time=60 >"$scratch/$target.log" 2>&1; then
     tail -40 "$scratch/$target.log"
     echo "fuzz target $target FAILED (the crashing input is under fuzz/artifacts/$target/)"

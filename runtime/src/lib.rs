@@ -6,6 +6,7 @@
 //! the controller reads it through [`artifact::decode`]. Every 5 ms,
 //! [`tick::step`] runs the IMU [`estimator`] (Algorithm 1), the [`gait`]
 //! detector (Algorithm 2), the cascade [`control`] and the [`supervisor`].
+//! [`canopen`] holds the bus protocol (CiA 301/402 frames, the drive's state machine).
 #![cfg_attr(not(feature = "std"), no_std)]
 #![forbid(unsafe_code)]
 // `!(x > 0.0)` is deliberate: it is true for NaN, so a NaN fails the check.
@@ -14,6 +15,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod artifact;
+pub mod canopen;
 pub mod control;
 pub mod estimator;
 pub mod gait;
