@@ -17,6 +17,7 @@
 pub mod artifact;
 pub mod canopen;
 pub mod control;
+pub mod drive;
 pub mod estimator;
 pub mod gait;
 pub mod supervisor;
