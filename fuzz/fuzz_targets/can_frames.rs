@@ -1,5 +1,5 @@
 //! Any classic CAN frame (id, length byte, data) through every CANopen
-//! decoder, for any node id: a value or `None`, never a panic.
+//! and sensor-frame decoder, for any node id: a value or `None`, never a panic.
 #![no_main]
 use exo_runtime::canopen::{self, RawFrame};
 use libfuzzer_sys::fuzz_target;
@@ -17,6 +17,8 @@ fuzz_target!(|input: (u16, u8, [u8; 8], u8)| {
     if let Some(canopen::SdoReply::Abort { code, .. }) = canopen::sdo_reply(&f, node) {
         let _ = canopen::abort_name(code);
     }
+    let _ = exo_runtime::sensors::decode_triple(&f, id, exo_runtime::sensors::GYRO_SCALE);
+    let _ = exo_runtime::sensors::ImuAssembler::default().receive(&f, id.wrapping_sub(0x10));
     let _ = canopen::drive_state(u16::from_le_bytes([data[0], data[1]]));
     let _ = canopen::rpm_setpoint(f32::from_le_bytes([data[0], data[1], data[2], data[3]]), 600.0);
 });

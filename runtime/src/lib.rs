@@ -20,6 +20,7 @@ pub mod control;
 pub mod drive;
 pub mod estimator;
 pub mod gait;
+pub mod sensors;
 pub mod supervisor;
 pub mod tick;
 
