@@ -2,6 +2,7 @@
 //! cascade, supervisor) → drive → world, every 5 ms, with the plant
 //! integrated by RK4 at 1 kHz in between.
 
+use crate::bus::{BusLoop, Traffic};
 use crate::faults::{Fault, Injector};
 use crate::human;
 use crate::metrics::Metrics;
@@ -56,6 +57,8 @@ pub struct Setup {
     pub record: bool,
     /// A fault injected at a time [s] (the fault campaign).
     pub fault: Option<(Fault, f64)>,
+    /// Carry every sample and the command over the simulated CAN bus.
+    pub bus: bool,
 }
 
 impl Setup {
@@ -73,6 +76,7 @@ impl Setup {
             impedance_time_constant_s: 0.04,
             record: false,
             fault: None,
+            bus: false,
         }
     }
 }
@@ -126,6 +130,8 @@ pub struct Run {
     pub samples: Vec<Sample>,
     pub stop: Option<Stop>,
     pub fault: Option<FaultOutcome>,
+    /// Bus traffic, when the run went over the bus.
+    pub traffic: Option<Traffic>,
 }
 
 /// Run one experiment with the controller of artifact `g` on the world of
@@ -161,6 +167,7 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
     let mut m: MotionSample = motion.sample(0.0);
     let phi0 = m.knee[0];
     let mut s = State { phi_w: phi0, phi_r: phi0, phi_h: phi0, ..State::default() };
+    let mut bus = setup.bus.then(|| BusLoop::new(g));
     let mut injector = setup.fault.map(|(f, at)| Injector::new(f, (at * 1e6).round() as u64));
     let mut outcome = setup.fault.map(|(fault, injected_s)| FaultOutcome {
         fault,
@@ -188,6 +195,9 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
         if let Some(inj) = injector.as_mut() {
             inj.apply(now_us, &mut inputs);
         }
+        if let Some(b) = bus.as_mut() {
+            inputs = b.deliver(g, now_us, &inputs, &p, &s);
+        }
         if setup.experiment == Experiment::Free {
             // A controller with fewer modes (the single-mode ablation) uses its last.
             inputs.mode = Some(m.mode.min(g.modes.len() - 1) as u8);
@@ -196,6 +206,11 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
         let command = match actuation {
             Actuation::Runtime(_) => out.command as f64,
             Actuation::MotorOff => 0.0,
+        };
+        // Over the bus the drive applies what its RPDO carried (1 rpm steps).
+        let command = match bus.as_mut() {
+            Some(b) => b.command(g, now_us, command as f32),
+            None => command,
         };
         if stop.is_none() && matches!(actuation, Actuation::Runtime(_)) {
             if let Some(reason) = out.supervisor.latched {
@@ -258,7 +273,8 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
             break;
         }
     }
-    Run { subject, metrics, samples, stop, fault: outcome }
+    let traffic = bus.map(|b| b.traffic);
+    Run { subject, metrics, samples, stop, fault: outcome, traffic }
 }
 
 /// Segment angles of the synthesised IMUs: the thigh follows the hip curve,

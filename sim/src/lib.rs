@@ -5,11 +5,13 @@
 //! - [`motion`]: the wearer's intent in the paper's two experiments;
 //! - [`world`]: the true subject, drawn away from the design (mismatch);
 //! - [`sensors`]: IMUs, F/T and encoders synthesised from the kinematics;
+//! - [`bus`]: the loop over the CAN bus (sensor frames, EPOS PDOs);
 //! - [`epos`]: a simulated EPOS on the CAN bus (CiA 301/402);
 //! - [`experiment`]: the closed loop through the runtime's tick;
 //! - [`faults`]: faults injected into it (the fault campaign);
 //! - [`metrics`]: Table II's per-phase statistics and the other figures.
 
+pub mod bus;
 pub mod epos;
 pub mod experiment;
 pub mod faults;

@@ -180,6 +180,10 @@ struct SimArgs {
     /// The drive as an EPOS-like PI velocity loop instead of the paper's τ_m = B_w ω.
     #[arg(long)]
     epos_drive: bool,
+    /// Carry every sensor sample and the command over the simulated CAN bus
+    /// (DBC sensor frames, a simulated EPOS over CANopen) and report the bus load.
+    #[arg(long)]
+    bus: bool,
 }
 
 impl SimArgs {
@@ -207,6 +211,7 @@ impl SimArgs {
         if self.epos_drive {
             setup.drive = exo_sim::world::DriveModel::EposPi;
         }
+        setup.bus = self.bus;
         Ok(setup)
     }
 }
@@ -222,6 +227,9 @@ fn simulate_file(file: &Path, sim: &SimArgs, quiet: bool) -> Result<(exo_runtime
     };
     let mut notes = Vec::new();
     let entries = simulate::lineup(&gains, subject.as_ref(), &mut notes);
+    if setup.bus {
+        notes.push(simulate::bus_load(&gains, &setup));
+    }
     let bar = progress_bar((entries.len() * sim.subjects) as u64, quiet);
     let runs = simulate::simulate(&gains, &entries, &setup, sim.subjects, &|| bar.inc(1));
     bar.finish_and_clear();

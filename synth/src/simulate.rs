@@ -618,3 +618,21 @@ pub fn render_faults(rows: &[FaultRow], seeds: usize) -> String {
     );
     out
 }
+
+/// The bus load of one Markovian run over the simulated bus, as a note.
+pub fn bus_load(gains: &Gains, setup: &Setup) -> String {
+    let run = experiment::run(gains, gains, &Setup { bus: true, record: false, ..*setup }, Actuation::Runtime(ControllerKind::Markovian));
+    match run.traffic {
+        Some(t) if t.ticks > 0 => {
+            let (frames, bits) = (t.frames as f64 / t.ticks as f64, t.bits as f64 / t.ticks as f64);
+            let capacity = gains.can.bitrate as f64 * gains.ts_s as f64;
+            format!(
+                "bus: {frames:.1} frames and {bits:.0} bits per {:.0} ms tick (without bit stuffing), {:.1} % of {} kbit/s",
+                1e3 * gains.ts_s,
+                100.0 * bits / capacity,
+                gains.can.bitrate / 1000
+            )
+        }
+        _ => "bus: no traffic recorded".into(),
+    }
+}

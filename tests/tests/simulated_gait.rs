@@ -89,3 +89,21 @@ fn the_same_seed_gives_the_same_run_and_another_seed_another_subject() {
     }
     assert!((c.subject.plant.b_r / nominal.plant.b_r - 1.0).abs() <= 0.05 + 1e-12);
 }
+
+#[test]
+fn the_loop_runs_over_the_simulated_can_bus() {
+    // Every sample as DBC frames, the EPOS over CANopen (SDO start-up, NMT,
+    // CiA 402 walk, SYNC + RPDO/TPDO, heartbeats), decoded by the runtime's code.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper.gains");
+    let g = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
+    let setup = Setup { bus: true, ..Setup::new(Experiment::Gait, 20.0, 1) };
+    let r = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    assert!(r.stop.is_none(), "{:?}", r.stop);
+    // Measured 3.8 Nm RMS over the bus (4.4 without it, 60 s).
+    assert!(r.metrics.tau_i.rms() < 6.0, "τ_i RMS {}", r.metrics.tau_i.rms());
+    let t = r.traffic.unwrap();
+    let per_tick = t.frames as f64 / t.ticks as f64;
+    // 3 IMUs at 100 Hz (2 frames each, every other tick), F/T, SYNC, RPDO1, TPDO1, TPDO2, heartbeats.
+    assert!((7.0..9.5).contains(&per_tick), "{per_tick} frames per tick");
+    assert!((t.bits as f64 / t.ticks as f64) < 0.2 * 5000.0, "bus load under 20 % of 1 Mbit/s");
+}
