@@ -7,9 +7,9 @@
 use crate::canopen::{self, DriveState, NmtCommand, NmtState, RawFrame, SdoReply};
 use heapless::Vec;
 
-/// Start-up writes (expedited SDO), in order: modes of operation = −2
-/// (EPOS velocity mode, what the paper's EPOS 24/5 used) and the heartbeat
-/// producer time [ms].
+/// Start-up writes (expedited SDO), in order: modes of operation (−2, EPOS
+/// velocity mode, what the paper's EPOS 24/5 used, or 3, CiA 402 profile
+/// velocity, from the artifact) and the heartbeat producer time [ms].
 const MODES_OF_OPERATION: (u16, u8) = (0x6060, 0x00);
 const HEARTBEAT_PRODUCER: (u16, u8) = (0x1017, 0x00);
 /// An SDO not answered within this is an error [µs].
@@ -44,6 +44,7 @@ pub enum DriveFault {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Drive {
     pub node: u8,
+    mode_of_operation: i8,
     heartbeat_timeout_us: u64,
     link: Link,
     last_heartbeat_us: Option<u64>,
@@ -56,9 +57,13 @@ pub struct Drive {
 }
 
 impl Drive {
-    pub const fn new(node: u8, heartbeat_timeout_ms: u16) -> Self {
+    pub const fn new(node: u8, heartbeat_timeout_ms: u16, mode: crate::artifact::DriveMode) -> Self {
         Self {
             node,
+            mode_of_operation: match mode {
+                crate::artifact::DriveMode::EposVelocity => -2,
+                crate::artifact::DriveMode::ProfileVelocity => 3,
+            },
             heartbeat_timeout_us: heartbeat_timeout_ms as u64 * 1000,
             link: Link::Boot,
             last_heartbeat_us: None,
@@ -140,7 +145,7 @@ impl Drive {
             Link::Configuring { step, sent_us } => {
                 let hb = heartbeat_ms.to_le_bytes();
                 let write = match step {
-                    0 => Some((MODES_OF_OPERATION, [0xFEu8, 0], 1usize)),
+                    0 => Some((MODES_OF_OPERATION, [self.mode_of_operation as u8, 0], 1usize)),
                     1 => Some((HEARTBEAT_PRODUCER, hb, 2)),
                     _ => None,
                 };

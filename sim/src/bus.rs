@@ -48,7 +48,7 @@ impl BusLoop {
     pub fn new(g: &Gains) -> Self {
         Self {
             epos: EposNode::new(g.can.epos_node_id),
-            drive: Drive::new(g.can.epos_node_id, g.can.heartbeat_timeout_ms),
+            drive: Drive::new(g.can.epos_node_id, g.can.heartbeat_timeout_ms, g.can.drive_mode),
             imus: [ImuAssembler::default(); IMUS],
             sequence: 0,
             in_flight: Vec::new(),

@@ -129,6 +129,7 @@ impl EposNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use exo_runtime::artifact::DriveMode;
     use exo_runtime::drive::{Drive, DriveFault, Link};
 
     /// The runtime's drive and the simulated EPOS on one in-process bus.
@@ -160,7 +161,7 @@ mod tests {
 
     #[test]
     fn the_runtime_configures_starts_and_enables_the_epos_and_the_setpoint_arrives_in_rpm() {
-        let mut drive = Drive::new(1, 100);
+        let mut drive = Drive::new(1, 100, DriveMode::EposVelocity);
         let mut epos = EposNode::new(1);
         run(0..20, &mut drive, &mut epos, 104.719_76, |_, _, _| {});
         assert_eq!(epos.mode_of_operation, -2, "EPOS velocity mode by SDO");
@@ -170,11 +171,16 @@ mod tests {
         assert_eq!(drive.link(), Link::Running);
         assert_eq!(epos.setpoint_rpm, 1000, "104.72 rad/s = 1000 rpm");
         assert!(!drive.faulted());
+        // CiA 402 profile velocity (EPOS2/EPOS4) is mode 3.
+        let mut drive = Drive::new(1, 100, DriveMode::ProfileVelocity);
+        let mut epos = EposNode::new(1);
+        run(0..20, &mut drive, &mut epos, 10.0, |_, _, _| {});
+        assert_eq!((epos.mode_of_operation, drive.link()), (3, Link::Running));
     }
 
     #[test]
     fn a_lost_heartbeat_an_emergency_and_a_drive_fault_are_faults() {
-        let mut drive = Drive::new(1, 100);
+        let mut drive = Drive::new(1, 100, DriveMode::EposVelocity);
         let mut epos = EposNode::new(1);
         run(0..20, &mut drive, &mut epos, 0.0, |_, _, _| {});
         epos.mute = true;
@@ -186,7 +192,7 @@ mod tests {
         // The runtime quick-stops a drive it lost, then disables it.
         assert_eq!((epos.state, epos.setpoint_rpm), (DriveState::SwitchOnDisabled, 0));
 
-        let mut drive = Drive::new(1, 100);
+        let mut drive = Drive::new(1, 100, DriveMode::EposVelocity);
         let mut epos = EposNode::new(1);
         run(0..40, &mut drive, &mut epos, 50.0, |k, e, bus| {
             if k == 30 {
@@ -199,7 +205,7 @@ mod tests {
 
     #[test]
     fn an_sdo_abort_stops_the_start_up() {
-        let mut drive = Drive::new(2, 100);
+        let mut drive = Drive::new(2, 100, DriveMode::EposVelocity);
         // A node answering for id 2 that refuses every write.
         let mut bus = Vec::new();
         drive.receive(0, &RawFrame::new(0x702, &[0x00]).unwrap());
