@@ -313,6 +313,17 @@ fn check_bars(s: &[(&str, ControllerReport)], experiment: Experiment) -> (Vec<St
     (lines, ok)
 }
 
+/// The column of Table II a controller is shown beside: the paper's PID for
+/// ours, its Markovian controller for ours and the ablations; none for the
+/// motor off or the free experiment (Table II is gait only).
+fn paper_column(name: &str, experiment: &str) -> Option<(&'static str, [[f64; 4]; 5])> {
+    match (name, experiment) {
+        ("pid", "gait") => Some(("paper PID", PAPER_PID)),
+        ("motor-off", _) | (_, "free") => None,
+        _ => Some(("paper Markovian", PAPER_MARKOVIAN)),
+    }
+}
+
 /// The human-readable tables, each controller beside the paper's Table II.
 pub fn render(r: &Report) -> String {
     use std::fmt::Write;
@@ -328,11 +339,7 @@ pub fn render(r: &Report) -> String {
         100.0 * r.mismatch_robot
     );
     for (name, c) in &r.summaries {
-        let paper = match (*name, r.experiment) {
-            ("pid", "gait") => Some(("paper PID", PAPER_PID)),
-            ("motor-off", _) | (_, "free") => None,
-            _ => Some(("paper Markovian", PAPER_MARKOVIAN)),
-        };
+        let paper = paper_column(name, r.experiment);
         let _ = writeln!(out, "\n{name}: {}", c.about);
         let _ = write!(out, "  phase   τ_i [Nm]        Δφ [rad]          τ_i RMS  peak");
         if let Some((label, _)) = paper {
@@ -464,11 +471,7 @@ pub fn markdown(r: &Report, source: &str, figures: &[String]) -> String {
     );
     for (name, c) in &r.summaries {
         let _ = writeln!(out, "## {name}\n\n{}\n", c.about);
-        let paper = match (*name, r.experiment) {
-            ("pid", "gait") => Some(PAPER_PID),
-            ("motor-off", _) | (_, "free") => None,
-            _ => Some(PAPER_MARKOVIAN),
-        };
+        let paper = paper_column(name, r.experiment).map(|(_, t)| t);
         let _ = writeln!(
             out,
             "| phase | τ_i [Nm] | Δφ [rad] | τ_i RMS | τ_i peak |{}",
