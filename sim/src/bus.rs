@@ -108,6 +108,19 @@ impl BusLoop {
         out
     }
 
+    /// Act out a bus fault on the simulated EPOS.
+    pub fn inject(&mut self, fault: crate::faults::Fault) {
+        match fault {
+            crate::faults::Fault::Emergency => {
+                let mut frames = std::mem::take(&mut self.in_flight);
+                self.epos.fail(0x2310, &mut frames);
+                self.in_flight = frames;
+            }
+            crate::faults::Fault::HeartbeatLoss => self.epos.mute = true,
+            _ => {}
+        }
+    }
+
     /// Send the runtime's command (SYNC + RPDO1) and return the setpoint the
     /// EPOS applies [rad/s at the motor].
     pub fn command(&mut self, g: &Gains, now_us: u64, command: f32) -> f64 {

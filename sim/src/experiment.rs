@@ -167,7 +167,9 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
     let mut m: MotionSample = motion.sample(0.0);
     let phi0 = m.knee[0];
     let mut s = State { phi_w: phi0, phi_r: phi0, phi_h: phi0, ..State::default() };
-    let mut bus = setup.bus.then(|| BusLoop::new(g));
+    let needs_bus = setup.fault.is_some_and(|(f, _)| f.needs_bus());
+    let mut bus = (setup.bus || needs_bus).then(|| BusLoop::new(g));
+    let mut bus_fault_done = false;
     let mut injector = setup.fault.map(|(f, at)| Injector::new(f, (at * 1e6).round() as u64));
     let mut outcome = setup.fault.map(|(fault, injected_s)| FaultOutcome {
         fault,
@@ -194,6 +196,12 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
         let mut inputs = sensors.read(now_us, ts, &p, &s, &pose);
         if let Some(inj) = injector.as_mut() {
             inj.apply(now_us, &mut inputs);
+        }
+        if let (Some(b), Some(inj)) = (bus.as_mut(), injector.as_ref()) {
+            if inj.active(now_us) && !bus_fault_done {
+                b.inject(inj.fault);
+                bus_fault_done = true;
+            }
         }
         if let Some(b) = bus.as_mut() {
             inputs = b.deliver(g, now_us, &inputs, &p, &s);

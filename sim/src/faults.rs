@@ -21,6 +21,10 @@ pub enum Fault {
     GaitStops,
     /// The wearer jerks the knee: the intended angle jumps by 0.5 rad.
     Jerk,
+    /// Over the bus: the EPOS sends an EMCY (over current) and enters its fault state.
+    Emergency,
+    /// Over the bus: the EPOS stops sending heartbeats.
+    HeartbeatLoss,
 }
 
 impl Fault {
@@ -39,8 +43,13 @@ impl Fault {
         for s in [Source::ShankImu, Source::ForceTorque, Source::Drive] {
             v.push(Fault::Spike(s));
         }
-        v.extend([Fault::DriveFault, Fault::GaitStops, Fault::Jerk]);
+        v.extend([Fault::DriveFault, Fault::GaitStops, Fault::Jerk, Fault::Emergency, Fault::HeartbeatLoss]);
         v
+    }
+
+    /// Faults that only exist on the CAN bus (the run goes over it).
+    pub fn needs_bus(&self) -> bool {
+        matches!(self, Fault::Emergency | Fault::HeartbeatLoss)
     }
 
     pub fn name(&self) -> String {
@@ -52,6 +61,8 @@ impl Fault {
             Fault::DriveFault => "drive fault".into(),
             Fault::GaitStops => "gait stops".into(),
             Fault::Jerk => "wearer jerks 0.5 rad".into(),
+            Fault::Emergency => "EPOS EMCY (bus)".into(),
+            Fault::HeartbeatLoss => "EPOS heartbeat lost (bus)".into(),
         }
     }
 
@@ -96,7 +107,8 @@ impl Injector {
         self.corrupt(inputs);
         // A fault reaches the runtime when a sample it sent differs (or
         // vanished); the wearer's jerk and a frozen first value count at once.
-        let changed = before != *inputs || matches!(self.fault, Fault::Jerk | Fault::Frozen(_) | Fault::Dropout(_));
+        let changed = before != *inputs
+            || matches!(self.fault, Fault::Jerk | Fault::Frozen(_) | Fault::Dropout(_) | Fault::Emergency | Fault::HeartbeatLoss);
         if changed && self.first_effect_us.is_none() {
             let has_sample = match self.fault {
                 Fault::Frozen(s) | Fault::Dropout(s) if (s as usize) < IMUS => before.imu[s as usize].is_some(),
@@ -169,7 +181,8 @@ impl Injector {
                     i.gyro[1] = ((self.noise >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * 0.02;
                 }
             }
-            Fault::Jerk => {}
+            // Acted out by the bus loop (see `BusLoop::inject`).
+            Fault::Jerk | Fault::Emergency | Fault::HeartbeatLoss => {}
         }
     }
 }

@@ -608,7 +608,7 @@ pub fn render_faults(rows: &[FaultRow], seeds: usize) -> String {
     }
     let _ = writeln!(
         out,
-        "\nTicks count from the first tick whose inputs the fault changed; 0: the safe command leaves in that tick. Dropouts wait for limits.stale_after_s, frozen sensors for limits.max_identical_samples, a stopped gait for gait.stuck_timeout_s."
+        "\nTicks count from the first tick whose inputs the fault changed; 0: the safe command leaves in that tick. Dropouts wait for limits.stale_after_s, frozen sensors for limits.max_identical_samples, a stopped gait for gait.stuck_timeout_s, a lost heartbeat for can.heartbeat_timeout_ms."
     );
     let _ = writeln!(
         out,

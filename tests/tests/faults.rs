@@ -38,6 +38,9 @@ fn every_injected_fault_reaches_the_safe_state_in_time_and_no_command_exceeds_th
             stuck
         } else if r.fault.starts_with("wearer") {
             1.0 // the jerk shows in the next tick's F/T sample
+        } else if r.fault.starts_with("EPOS heartbeat") {
+            // The drive's timeout after the last heartbeat (sent every timeout/4).
+            (g.can.heartbeat_timeout_ms as f64 * 1e-3 / ts).ceil() + 1.0
         } else {
             0.0
         };
