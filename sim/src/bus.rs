@@ -42,6 +42,8 @@ pub struct BusLoop {
     /// TPDOs answered to the last SYNC, delivered with the next tick.
     in_flight: Vec<RawFrame>,
     pub traffic: Traffic,
+    /// A bus fault is acted out once.
+    injected: bool,
 }
 
 impl BusLoop {
@@ -53,6 +55,7 @@ impl BusLoop {
             sequence: 0,
             in_flight: Vec::new(),
             traffic: Traffic::default(),
+            injected: false,
         }
     }
 
@@ -108,8 +111,11 @@ impl BusLoop {
         out
     }
 
-    /// Act out a bus fault on the simulated EPOS.
+    /// Act out a bus fault on the simulated EPOS (the first call only).
     pub fn inject(&mut self, fault: crate::faults::Fault) {
+        if std::mem::replace(&mut self.injected, true) {
+            return;
+        }
         match fault {
             crate::faults::Fault::Emergency => {
                 let mut frames = std::mem::take(&mut self.in_flight);

@@ -169,7 +169,6 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
     let mut s = State { phi_w: phi0, phi_r: phi0, phi_h: phi0, ..State::default() };
     let needs_bus = setup.fault.is_some_and(|(f, _)| f.needs_bus());
     let mut bus = (setup.bus || needs_bus).then(|| BusLoop::new(g));
-    let mut bus_fault_done = false;
     let mut injector = setup.fault.map(|(f, at)| Injector::new(f, (at * 1e6).round() as u64));
     let mut outcome = setup.fault.map(|(fault, injected_s)| FaultOutcome {
         fault,
@@ -180,14 +179,15 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
         max_command_after: 0.0,
         already_stopped: false,
     });
-    let mut impedance = subject.modes[m.mode.min(subject.modes.len() - 1)];
+    let impedance_of = |mode: usize| subject.modes[mode.min(subject.modes.len() - 1)];
+    let mut impedance = impedance_of(m.mode);
     let follow = if setup.impedance_time_constant_s > 0.0 { 1.0 - (-ts / setup.impedance_time_constant_s).exp() } else { 1.0 };
     for k in 0..ticks {
         let t = k as f64 * ts;
         if k > 0 {
             m = motion.sample(t);
         }
-        let target = subject.modes[m.mode.min(subject.modes.len() - 1)];
+        let target = impedance_of(m.mode);
         impedance.0 += follow * (target.0 - impedance.0);
         impedance.1 += follow * (target.1 - impedance.1);
         let p = Physics { k_h: impedance.0, b_h: impedance.1, ..subject.plant };
@@ -198,9 +198,8 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
             inj.apply(now_us, &mut inputs);
         }
         if let (Some(b), Some(inj)) = (bus.as_mut(), injector.as_ref()) {
-            if inj.active(now_us) && !bus_fault_done {
+            if inj.active(now_us) {
                 b.inject(inj.fault);
-                bus_fault_done = true;
             }
         }
         if let Some(b) = bus.as_mut() {
@@ -220,11 +219,10 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
             Some(b) => b.command(g, now_us, command as f32),
             None => command,
         };
-        if stop.is_none() && matches!(actuation, Actuation::Runtime(_)) {
+        let stopped = matches!(out.supervisor.state, SupervisorState::SafeStop | SupervisorState::Fault);
+        if stop.is_none() && stopped && matches!(actuation, Actuation::Runtime(_)) {
             if let Some(reason) = out.supervisor.latched {
-                if matches!(out.supervisor.state, SupervisorState::SafeStop | SupervisorState::Fault) {
-                    stop = Some(Stop { t, reason: format!("{reason:?}") });
-                }
+                stop = Some(Stop { t, reason: format!("{reason:?}") });
             }
         }
         if let (Some(o), Some(inj)) = (outcome.as_mut(), injector.as_ref()) {
@@ -236,7 +234,6 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
             }
             if inj.first_effect_us.is_some() {
                 o.max_command_after = o.max_command_after.max(command.abs());
-                let stopped = matches!(out.supervisor.state, SupervisorState::SafeStop | SupervisorState::Fault);
                 if stopped && o.stopped_s.is_none() {
                     o.stopped_s = Some(t);
                     o.reason = out.supervisor.latched.map(|r| format!("{r:?}"));
@@ -244,8 +241,7 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
             }
         }
         let tau_i = p.interaction_torque(&s);
-        let used_mode = out.telemetry.gait.phase.index().min(255) as u8;
-        let used_mode = if setup.experiment == Experiment::Free { m.mode as u8 } else { used_mode };
+        let used_mode = if setup.experiment == Experiment::Free { m.mode } else { out.telemetry.gait.phase.index() } as u8;
         if t >= setup.warmup_s {
             let row = &mut metrics.phases[m.mode];
             row.tau_i.push(tau_i);

@@ -6,7 +6,6 @@
 #![allow(clippy::needless_range_loop)]
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use exo_synth::dense::Mat;
 use exo_synth::params::Subject;
 use exo_synth::rlqr::{self, Mu};
 use exo_synth::{design, lmi, spectral};
@@ -49,26 +48,16 @@ fn scaling(c: &mut Criterion) {
     // Beyond these the SDP takes seconds: `cargo run --release -p exo-synth --example scaling`.
     cases.extend([8, 12].iter().map(|&n| (5, n)));
     for (modes, n) in cases {
-        let (sys, chain) = exo_synth::random::jump_system(modes, n);
-        let (q, r) = (Mat::identity(n), Mat::identity(1));
-        let pb = rlqr::Problem {
-            modes: &sys,
-            chain: &chain,
-            q: &q,
-            r: &r,
-            mu: Mu::Infinite,
-            alpha: 0.5,
-            tolerance: 1e-10,
-            max_iterations: 100_000,
-        };
+        let case = exo_synth::random::Case::new(modes, n);
+        let (pb, chain) = (case.problem(), &case.chain);
         let sol = rlqr::solve(&pb).unwrap();
-        let closed: Vec<Mat> = sys.iter().zip(&sol.k).map(|(s, k)| &s.f + &s.b.matmul(k)).collect();
+        let closed = case.closed_loops(&sol.k);
         let id = format!("{modes}modes_{n}states");
         g.bench_with_input(BenchmarkId::new("recursion", &id), &pb, |b, pb| b.iter(|| rlqr::solve(black_box(pb)).unwrap()));
-        g.bench_with_input(BenchmarkId::new("mss_radius", &id), &closed, |b, cl| b.iter(|| spectral::mss_radius(black_box(cl), &chain)));
+        g.bench_with_input(BenchmarkId::new("mss_radius", &id), &closed, |b, cl| b.iter(|| spectral::mss_radius(black_box(cl), chain)));
         let scale = lmi::Balance::identity(n);
         g.bench_with_input(BenchmarkId::new("lyapunov_sdp", &id), &closed, |b, cl| {
-            b.iter(|| lmi::certify(black_box(cl), &chain, None, &scale).ok())
+            b.iter(|| lmi::certify(black_box(cl), chain, None, &scale).ok())
         });
     }
     g.finish();

@@ -5,8 +5,7 @@
 //!
 //! `cargo run --release -p exo-synth --example scaling [-- MAX_STATES]`
 
-use exo_synth::dense::Mat;
-use exo_synth::rlqr::{self, Mu};
+use exo_synth::rlqr;
 use exo_synth::{lmi, spectral};
 use std::time::Instant;
 
@@ -21,18 +20,8 @@ fn main() {
     println!("| modes | states | iterations | recursion [ms] | MSS radius [ms] | Lyapunov SDP [ms] | certified |");
     println!("|---|---|---|---|---|---|---|");
     for (modes, n) in cases {
-        let (sys, chain) = exo_synth::random::jump_system(modes, n);
-        let (q, r) = (Mat::identity(n), Mat::identity(1));
-        let pb = rlqr::Problem {
-            modes: &sys,
-            chain: &chain,
-            q: &q,
-            r: &r,
-            mu: Mu::Infinite,
-            alpha: 0.5,
-            tolerance: 1e-10,
-            max_iterations: 100_000,
-        };
+        let case = exo_synth::random::Case::new(modes, n);
+        let (pb, chain) = (case.problem(), &case.chain);
         let _ = rlqr::solve(&pb); // warm-up
         let t = Instant::now();
         let sol = match rlqr::solve(&pb) {
@@ -43,12 +32,12 @@ fn main() {
             }
         };
         let t_rec = ms(t);
-        let closed: Vec<Mat> = sys.iter().zip(&sol.k).map(|(s, k)| &s.f + &s.b.matmul(k)).collect();
+        let closed = case.closed_loops(&sol.k);
         let t = Instant::now();
-        let radius = spectral::mss_radius(&closed, &chain);
+        let radius = spectral::mss_radius(&closed, chain);
         let t_mss = ms(t);
         let t = Instant::now();
-        let cert = lmi::certify(&closed, &chain, None, &lmi::Balance::identity(n));
+        let cert = lmi::certify(&closed, chain, None, &lmi::Balance::identity(n));
         let t_sdp = ms(t);
         println!(
             "| {modes} | {n} | {} | {t_rec:.2} | {t_mss:.2} | {t_sdp:.1} | {} (radius {radius:.4}) |",

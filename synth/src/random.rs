@@ -40,3 +40,39 @@ pub fn jump_system(modes: usize, n: usize) -> (Vec<ModeSystem>, Mat) {
     });
     (systems, chain)
 }
+
+/// A random jump system with identity weights, posed to the nominal
+/// regulator (μ = ∞): the case of the scaling benchmark and table.
+pub struct Case {
+    pub modes: usize,
+    pub states: usize,
+    pub systems: Vec<ModeSystem>,
+    pub chain: Mat,
+    q: Mat,
+    r: Mat,
+}
+
+impl Case {
+    pub fn new(modes: usize, states: usize) -> Self {
+        let (systems, chain) = jump_system(modes, states);
+        Self { modes, states, systems, chain, q: Mat::identity(states), r: Mat::identity(1) }
+    }
+
+    pub fn problem(&self) -> crate::rlqr::Problem<'_> {
+        crate::rlqr::Problem {
+            modes: &self.systems,
+            chain: &self.chain,
+            q: &self.q,
+            r: &self.r,
+            mu: crate::rlqr::Mu::Infinite,
+            alpha: 0.5,
+            tolerance: 1e-10,
+            max_iterations: 100_000,
+        }
+    }
+
+    /// The closed loops `F + B K` of every mode.
+    pub fn closed_loops(&self, k: &[Mat]) -> Vec<Mat> {
+        self.systems.iter().zip(k).map(|(s, k)| &s.f + &s.b.matmul(k)).collect()
+    }
+}
