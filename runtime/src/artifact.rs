@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 /// The eight bytes every artifact starts with.
 pub const MAGIC: [u8; 8] = *b"EXOGAINS";
 /// Bumped when an older runtime could misread the body.
-pub const FORMAT_MAJOR: u16 = 2;
+pub const FORMAT_MAJOR: u16 = 3;
 /// Bumped for compatible additions.
 pub const FORMAT_MINOR: u16 = 0;
 /// Bytes before the body.
@@ -248,14 +248,57 @@ pub struct CanConfig {
     pub bitrate: u32,
     /// CANopen node id of the knee drive.
     pub epos_node_id: u8,
+    /// CANopen node id of the runtime: its heartbeat, which the drive
+    /// consumes so that it stops by itself when the runtime dies.
+    pub master_node_id: u8,
     /// Drive command path.
     pub drive_mode: DriveMode,
     /// COB-ID of the F/T wrench frame.
     pub ft_cob_id: u16,
     /// COB-IDs of the thigh, shank and foot IMU frames.
     pub imu_cob_ids: [u16; 3],
-    /// A drive heartbeat older than this is a fault [ms].
+    /// COB-ID of the link (joint) encoder frame.
+    pub link_cob_id: u16,
+    /// Motor encoder counts per motor revolution, as the drive reports position actual 0x6064.
+    pub motor_counts_per_rev: u32,
+    /// A heartbeat older than this is a fault, both ways [ms].
     pub heartbeat_timeout_ms: u16,
+}
+
+impl CanConfig {
+    /// Every identifier this configuration puts on the bus, with the name of
+    /// its field: the sensor frames and the drive's CANopen COB-IDs.
+    pub fn identifiers(&self) -> [(&'static str, u16); 15] {
+        let node = self.epos_node_id as u16;
+        let imu = |i: usize| self.imu_cob_ids[i];
+        [
+            ("can.ft_cob_id", self.ft_cob_id),
+            ("can.ft_cob_id", self.ft_cob_id.wrapping_add(1)),
+            ("can.imu_cob_ids", imu(0)),
+            ("can.imu_cob_ids", imu(1)),
+            ("can.imu_cob_ids", imu(2)),
+            ("can.imu_cob_ids", imu(0).wrapping_add(crate::sensors::ACC_ID_OFFSET)),
+            ("can.imu_cob_ids", imu(1).wrapping_add(crate::sensors::ACC_ID_OFFSET)),
+            ("can.imu_cob_ids", imu(2).wrapping_add(crate::sensors::ACC_ID_OFFSET)),
+            ("can.link_cob_id", self.link_cob_id),
+            ("can.epos_node_id", crate::canopen::COB_EMCY + node),
+            ("can.epos_node_id", crate::canopen::COB_TPDO1 + node),
+            ("can.epos_node_id", crate::canopen::COB_TPDO2 + node),
+            ("can.epos_node_id", crate::canopen::COB_RPDO1 + node),
+            ("can.epos_node_id", crate::canopen::COB_HEARTBEAT + node),
+            ("can.master_node_id", crate::canopen::COB_HEARTBEAT + self.master_node_id as u16),
+        ]
+    }
+
+    /// The first field whose identifier is out of the 11-bit range, is NMT
+    /// or SYNC (0x000, 0x080), or collides with another's: (field, id).
+    pub fn conflict(&self) -> Option<(&'static str, u16)> {
+        let ids = self.identifiers();
+        ids.iter().enumerate().find_map(|(i, &(name, id))| {
+            let clash = id > 0x7FF || id == 0 || id == crate::canopen::COB_SYNC || ids[..i].iter().any(|&(_, other)| other == id);
+            clash.then_some((name, id))
+        })
+    }
 }
 
 /// PID transparency baseline on τ_i (output: motor velocity).
@@ -541,10 +584,11 @@ impl Gains {
         let c = &self.can;
         check("can.bitrate", c.bitrate > 0 && c.bitrate <= 1_000_000)?;
         check("can.epos_node_id", (1..=127).contains(&c.epos_node_id))?;
-        check("can.ft_cob_id", c.ft_cob_id <= 0x7FF)?;
-        for &id in &c.imu_cob_ids {
-            check("can.imu_cob_ids", id <= 0x7FF)?;
+        check("can.master_node_id", (1..=127).contains(&c.master_node_id) && c.master_node_id != c.epos_node_id)?;
+        if let Some((field, _)) = c.conflict() {
+            return Err(ArtifactError::OutOfRange { field });
         }
+        check("can.motor_counts_per_rev", c.motor_counts_per_rev > 0)?;
         check("can.heartbeat_timeout_ms", c.heartbeat_timeout_ms > 0)?;
         non_negative("pid.kp", self.pid.kp)?;
         non_negative("pid.ki", self.pid.ki)?;

@@ -54,7 +54,9 @@ pub const COB_EMCY: u16 = 0x080;
 pub const COB_TPDO1: u16 = 0x180;
 pub const COB_RPDO1: u16 = 0x200;
 pub const COB_TPDO2: u16 = 0x280;
+/// SDO replies the runtime receives (the server's transmit SDO).
 pub const COB_SDO_RX: u16 = 0x580;
+/// SDO requests the runtime sends (the server's receive SDO).
 pub const COB_SDO_TX: u16 = 0x600;
 pub const COB_HEARTBEAT: u16 = 0x700;
 
@@ -260,10 +262,24 @@ pub fn sdo_download(node: u8, index: u16, subindex: u8, value: &[u8]) -> Option<
     Some(RawFrame { id: COB_SDO_TX + node as u16, len: 8, data: d })
 }
 
-/// The server's answer to an SDO download.
+/// An expedited SDO upload (read) request to `node`.
+pub fn sdo_upload(node: u8, index: u16, subindex: u8) -> RawFrame {
+    let i = index.to_le_bytes();
+    RawFrame { id: COB_SDO_TX + node as u16, len: 8, data: [0x40, i[0], i[1], subindex, 0, 0, 0, 0] }
+}
+
+/// The runtime's own heartbeat (NMT state operational) as node `node`.
+pub fn heartbeat_frame(node: u8) -> RawFrame {
+    RawFrame { id: COB_HEARTBEAT + node as u16, len: 1, data: [0x05, 0, 0, 0, 0, 0, 0, 0] }
+}
+
+/// The server's answer to an SDO download or upload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SdoReply {
+    /// Download confirmed.
     Done { index: u16, subindex: u8 },
+    /// Expedited upload: the value, zero-extended to 32 bits.
+    Value { index: u16, subindex: u8, value: u32 },
     Abort { index: u16, subindex: u8, code: u32 },
 }
 
@@ -274,9 +290,17 @@ pub fn sdo_reply(f: &RawFrame, node: u8) -> Option<SdoReply> {
     }
     let index = u16::from_le_bytes([f.data[1], f.data[2]]);
     let subindex = f.data[3];
+    let word = u32::from_le_bytes([f.data[4], f.data[5], f.data[6], f.data[7]]);
     match f.data[0] {
         0x60 => Some(SdoReply::Done { index, subindex }),
-        0x80 => Some(SdoReply::Abort { index, subindex, code: u32::from_le_bytes([f.data[4], f.data[5], f.data[6], f.data[7]]) }),
+        // Expedited upload with the size indicated: bits 3..2 count the unused bytes.
+        c @ (0x43 | 0x47 | 0x4B | 0x4F) => {
+            let unused = (c >> 2) & 3;
+            Some(SdoReply::Value { index, subindex, value: word & (u32::MAX >> (8 * unused as u32)) })
+        }
+        // Expedited, size not indicated: all four bytes.
+        0x42 => Some(SdoReply::Value { index, subindex, value: word }),
+        0x80 => Some(SdoReply::Abort { index, subindex, code: word }),
         _ => None,
     }
 }
@@ -401,6 +425,25 @@ mod tests {
         let abort = RawFrame::new(0x581, &[0x80, 0x60, 0x60, 0x00, 0x30, 0x00, 0x09, 0x06]).unwrap();
         assert_eq!(sdo_reply(&abort, 1), Some(SdoReply::Abort { index: 0x6060, subindex: 0, code: 0x0609_0030 }));
         assert_eq!(abort_name(0x0609_0030), "invalid value for parameter (download only)");
+    }
+
+    #[test]
+    fn sdo_upload_and_its_replies() {
+        // Read device type 0x1000:00 from node 1: command 0x40 (initiate upload).
+        assert_eq!(sdo_upload(1, 0x1000, 0), RawFrame::new(0x601, &[0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0]).unwrap());
+        // The EPOS answers 0x00020192 (CiA 402 servo drive) with 0x43: expedited, 4 bytes.
+        let dt = RawFrame::new(0x581, &[0x43, 0x00, 0x10, 0x00, 0x92, 0x01, 0x02, 0x00]).unwrap();
+        assert_eq!(sdo_reply(&dt, 1), Some(SdoReply::Value { index: 0x1000, subindex: 0, value: 0x0002_0192 }));
+        // 0x4F: one byte; the three unused bytes are ignored whatever they hold.
+        let one = RawFrame::new(0x581, &[0x4F, 0x61, 0x60, 0x00, 0xFE, 0xAA, 0xBB, 0xCC]).unwrap();
+        assert_eq!(sdo_reply(&one, 1), Some(SdoReply::Value { index: 0x6061, subindex: 0, value: 0xFE }));
+        // 0x4B: two bytes.
+        let two = RawFrame::new(0x581, &[0x4B, 0x17, 0x10, 0x00, 0x64, 0x00, 0xFF, 0xFF]).unwrap();
+        assert_eq!(sdo_reply(&two, 1), Some(SdoReply::Value { index: 0x1017, subindex: 0, value: 100 }));
+        // A segmented upload (0x41) is not expedited: not understood, not misread.
+        assert_eq!(sdo_reply(&RawFrame::new(0x581, &[0x41, 0x08, 0x10, 0, 20, 0, 0, 0]).unwrap(), 1), None);
+        // The runtime's heartbeat as node 0x7F: 0x77F, state operational.
+        assert_eq!(heartbeat_frame(0x7F), RawFrame::new(0x77F, &[0x05]).unwrap());
     }
 
     /// A minimal `embedded_can::Frame`, as a binding would provide.

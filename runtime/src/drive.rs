@@ -1,32 +1,106 @@
-//! The EPOS as the runtime sees it over CANopen: start-up (NMT, SDO
-//! configuration), the CiA 402 walk to `Operation enabled`, the per-tick
-//! SYNC + RPDO, the TPDO, heartbeat and EMCY intake, and a fault flag for the
-//! supervisor. No I/O and no allocation: frames in through [`Drive::receive`],
-//! out through [`Drive::tick`].
+//! The EPOS as the runtime sees it over CANopen: start-up (NMT reset, boot-up,
+//! SDO configuration including the PDO mapping), the CiA 402 walk to
+//! `Operation enabled`, the per-tick SYNC + RPDO, the TPDO, heartbeat and EMCY
+//! intake both ways, and a fault flag for the supervisor. No I/O and no
+//! allocation: frames in through [`Drive::receive`], out through [`Drive::tick`].
+//! The objects it touches are listed in `schemas/epos-objects.md`.
 
+use crate::artifact::{CanConfig, DriveMode};
 use crate::canopen::{self, DriveState, NmtCommand, NmtState, RawFrame, SdoReply};
+use core::fmt;
 use heapless::Vec;
 
-/// Start-up writes (expedited SDO), in order: modes of operation (−2, EPOS
-/// velocity mode, what the paper's EPOS 24/5 used, or 3, CiA 402 profile
-/// velocity, from the artifact) and the heartbeat producer time [ms].
-const MODES_OF_OPERATION: (u16, u8) = (0x6060, 0x00);
-const HEARTBEAT_PRODUCER: (u16, u8) = (0x1017, 0x00);
 /// An SDO not answered within this is an error [µs].
 const SDO_TIMEOUT_US: u64 = 50_000;
+/// No boot-up (or any heartbeat) of the node within this after the NMT reset [µs].
+const BOOT_TIMEOUT_US: u64 = 2_000_000;
+/// Not in `Operation enabled` within this after NMT start (a fault that a
+/// fault reset does not clear, a drive without power stage supply) [µs].
+const ENABLE_TIMEOUT_US: u64 = 1_000_000;
+/// CiA 402 drive profile: the low word of device type 0x1000.
+const DEVICE_PROFILE_402: u32 = 402;
+/// Frames [`Drive::tick`] may emit in one tick.
+pub const FRAMES_PER_TICK: usize = 4;
+
+/// One start-up step over SDO.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SdoStep {
+    /// Read `index:sub` and require `value & mask == expect`.
+    Check { index: u16, sub: u8, mask: u32, expect: u32 },
+    /// Write the low `len` bytes of `value` to `index:sub`.
+    Write { index: u16, sub: u8, value: u32, len: u8 },
+}
+
+/// Number of start-up steps.
+pub const STARTUP_STEPS: usize = 26;
+
+/// The start-up configuration, in order: check that the node is a CiA 402
+/// drive; modes of operation 0x6060 (−2 EPOS velocity mode, the paper's EPOS
+/// 24/5, or 3 profile velocity); heartbeat producer 0x1017 and consumer
+/// 0x1016 (the drive stops by itself when the runtime's heartbeat is
+/// missing); the velocity limit 0x607F; then the PDO mapping of
+/// [`crate::canopen`] (each PDO disabled by bit 31 of its COB-ID while its
+/// mapping is rewritten, as CiA 301 requires): RPDO1 = controlword +
+/// setpoint (asynchronous, applied on reception), TPDO1 = statusword +
+/// position actual and TPDO2 = velocity actual (both sent on every SYNC).
+pub fn startup(can: &CanConfig, max_rpm: u32) -> [SdoStep; STARTUP_STEPS] {
+    let node = can.epos_node_id as u32;
+    let (mode, setpoint) = match can.drive_mode {
+        DriveMode::EposVelocity => (-2i8, 0x206B_0020),
+        DriveMode::ProfileVelocity => (3i8, 0x60FF_0020),
+    };
+    let producer_ms = producer_period_ms(can.heartbeat_timeout_ms);
+    let w = |index: u16, sub: u8, value: u32, len: u8| SdoStep::Write { index, sub, value, len };
+    const OFF: u32 = 0x8000_0000;
+    let (rpdo1, tpdo1, tpdo2) = (canopen::COB_RPDO1 as u32 + node, canopen::COB_TPDO1 as u32 + node, canopen::COB_TPDO2 as u32 + node);
+    [
+        SdoStep::Check { index: 0x1000, sub: 0, mask: 0xFFFF, expect: DEVICE_PROFILE_402 },
+        w(0x6060, 0, mode as u8 as u32, 1),
+        w(0x1017, 0, producer_ms as u32, 2),
+        w(0x1016, 1, (can.master_node_id as u32) << 16 | can.heartbeat_timeout_ms as u32, 4),
+        w(0x607F, 0, max_rpm, 4),
+        w(0x1400, 1, OFF | rpdo1, 4),
+        w(0x1400, 2, 255, 1),
+        w(0x1600, 0, 0, 1),
+        w(0x1600, 1, 0x6040_0010, 4),
+        w(0x1600, 2, setpoint, 4),
+        w(0x1600, 0, 2, 1),
+        w(0x1400, 1, rpdo1, 4),
+        w(0x1800, 1, OFF | tpdo1, 4),
+        w(0x1800, 2, 1, 1),
+        w(0x1A00, 0, 0, 1),
+        w(0x1A00, 1, 0x6041_0010, 4),
+        w(0x1A00, 2, 0x6064_0020, 4),
+        w(0x1A00, 0, 2, 1),
+        w(0x1800, 1, tpdo1, 4),
+        w(0x1801, 1, OFF | tpdo2, 4),
+        w(0x1801, 2, 1, 1),
+        w(0x1A01, 0, 0, 1),
+        w(0x1A01, 1, 0x606C_0020, 4),
+        w(0x1A01, 0, 1, 1),
+        w(0x1801, 1, tpdo2, 4),
+        // Read back the mode: the EPOS refuses some modes silently on older firmware.
+        SdoStep::Check { index: 0x6061, sub: 0, mask: 0xFF, expect: mode as u8 as u32 },
+    ]
+}
+
+/// Heartbeat producer period, both the drive's and the runtime's: four per timeout [ms].
+pub fn producer_period_ms(timeout_ms: u16) -> u16 {
+    (timeout_ms / 4).max(1)
+}
 
 /// Where the drive is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Link {
-    /// Waiting for the boot-up (or any heartbeat) of the node.
-    Boot,
-    /// Writing start-up object `step` by SDO.
+    /// NMT reset communication sent at `since_us`; waiting for the boot-up.
+    Boot { since_us: Option<u64> },
+    /// Start-up step `step` sent at `sent_us` (0: not yet sent).
     Configuring { step: u8, sent_us: u64 },
-    /// NMT started; walking the CiA 402 state machine.
-    Enabling,
+    /// NMT started at `since_us`; walking the CiA 402 state machine.
+    Enabling { since_us: u64 },
     /// Operation enabled: setpoints go out.
     Running,
-    /// Latched: EMCY, CiA 402 fault, lost heartbeat or a failed SDO.
+    /// Latched: EMCY, CiA 402 fault, lost heartbeat, bus-off or a failed start-up.
     Faulted(DriveFault),
 }
 
@@ -36,18 +110,47 @@ pub enum DriveFault {
     Emergency(u16),
     StateFault,
     HeartbeatLost,
-    SdoAbort(u32),
-    SdoTimeout,
+    SdoAbort { index: u16, sub: u8, code: u32 },
+    SdoTimeout { index: u16, sub: u8 },
+    /// A start-up read returned another value: (index, value read).
+    Unexpected { index: u16, value: u32 },
+    NoBootUp,
+    EnableTimeout,
+    /// The controller left the bus (error counter above 255): nothing gets through.
+    BusOff,
+}
+
+impl fmt::Display for DriveFault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Self::Emergency(code) => {
+                write!(f, "EMCY {code:#06x} ({})", canopen::Emergency { code, register: 0 }.name())
+            }
+            Self::StateFault => write!(f, "the drive reports the CiA 402 fault state"),
+            Self::HeartbeatLost => write!(f, "the drive's heartbeat is missing"),
+            Self::SdoAbort { index, sub, code } => {
+                write!(f, "SDO {index:#06x}:{sub} aborted with {code:#010x} ({})", canopen::abort_name(code))
+            }
+            Self::SdoTimeout { index, sub } => write!(f, "SDO {index:#06x}:{sub} not answered within {} ms", SDO_TIMEOUT_US / 1000),
+            Self::Unexpected { index, value } => write!(f, "object {index:#06x} reads {value:#x}, not what this runtime needs (a CiA 402 drive in the artifact's mode)"),
+            Self::NoBootUp => write!(f, "no boot-up or heartbeat from the node within {} s of the NMT reset", BOOT_TIMEOUT_US / 1_000_000),
+            Self::EnableTimeout => write!(f, "the drive did not reach operation enabled within {} s", ENABLE_TIMEOUT_US / 1_000_000),
+            Self::BusOff => write!(f, "the CAN controller is bus-off"),
+        }
+    }
 }
 
 /// The runtime's side of one EPOS.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Drive {
     pub node: u8,
-    mode_of_operation: i8,
+    master: u8,
+    steps: [SdoStep; STARTUP_STEPS],
     heartbeat_timeout_us: u64,
+    producer_period_us: u64,
     link: Link,
     last_heartbeat_us: Option<u64>,
+    last_produced_us: Option<u64>,
     statusword: u16,
     controlword: u16,
     position_counts: i32,
@@ -57,16 +160,18 @@ pub struct Drive {
 }
 
 impl Drive {
-    pub const fn new(node: u8, heartbeat_timeout_ms: u16, mode: crate::artifact::DriveMode) -> Self {
+    /// The drive of `can`, its velocity limited to `max_motor_rad_s` (also written to 0x607F).
+    pub fn new(can: &CanConfig, max_motor_rad_s: f32) -> Self {
+        let max_rpm = canopen::rpm_setpoint(max_motor_rad_s, max_motor_rad_s).unsigned_abs();
         Self {
-            node,
-            mode_of_operation: match mode {
-                crate::artifact::DriveMode::EposVelocity => -2,
-                crate::artifact::DriveMode::ProfileVelocity => 3,
-            },
-            heartbeat_timeout_us: heartbeat_timeout_ms as u64 * 1000,
-            link: Link::Boot,
+            node: can.epos_node_id,
+            master: can.master_node_id,
+            steps: startup(can, max_rpm),
+            heartbeat_timeout_us: can.heartbeat_timeout_ms as u64 * 1000,
+            producer_period_us: producer_period_ms(can.heartbeat_timeout_ms) as u64 * 1000,
+            link: Link::Boot { since_us: None },
             last_heartbeat_us: None,
+            last_produced_us: None,
             statusword: 0,
             controlword: 0,
             position_counts: 0,
@@ -88,9 +193,28 @@ impl Drive {
         (self.position_counts, self.velocity_rpm)
     }
 
+    /// The latched fault, if any.
+    pub fn fault(&self) -> Option<DriveFault> {
+        match self.link {
+            Link::Faulted(f) => Some(f),
+            _ => None,
+        }
+    }
+
     /// True when the supervisor must see a drive fault.
     pub fn faulted(&self) -> bool {
-        matches!(self.link, Link::Faulted(_))
+        self.fault().is_some()
+    }
+
+    fn latch(&mut self, fault: DriveFault) {
+        if !self.faulted() {
+            self.link = Link::Faulted(fault);
+        }
+    }
+
+    /// The CAN controller reports bus-off.
+    pub fn bus_off(&mut self) {
+        self.latch(DriveFault::BusOff);
     }
 
     /// Take one received frame (frames of other nodes are ignored).
@@ -98,75 +222,118 @@ impl Drive {
         let node = self.node;
         if let Some(state) = canopen::heartbeat(f, node) {
             self.last_heartbeat_us = Some(now_us);
-            if self.link == Link::Boot && matches!(state, NmtState::BootUp | NmtState::PreOperational) {
+            if matches!(self.link, Link::Boot { since_us: Some(_) }) && matches!(state, NmtState::BootUp | NmtState::PreOperational) {
                 self.link = Link::Configuring { step: 0, sent_us: 0 };
             }
         } else if let Some(e) = canopen::emergency(f, node) {
             if e.code != 0 {
-                self.link = Link::Faulted(DriveFault::Emergency(e.code));
+                self.latch(DriveFault::Emergency(e.code));
             }
         } else if let Some((sw, pos)) = canopen::tpdo1(f, node) {
             self.statusword = sw;
             self.position_counts = pos;
             self.sample_us = Some(now_us);
-            if canopen::drive_state(sw) == DriveState::Fault && !self.faulted() {
-                self.link = Link::Faulted(DriveFault::StateFault);
+            // While enabling, a fault state is what the fault reset is for;
+            // once running it is a fault.
+            if canopen::drive_state(sw) == DriveState::Fault && self.link == Link::Running {
+                self.latch(DriveFault::StateFault);
             }
         } else if let Some(v) = canopen::tpdo2(f, node) {
             self.velocity_rpm = v;
         } else if let Some(reply) = canopen::sdo_reply(f, node) {
-            if let Link::Configuring { step, .. } = self.link {
-                self.link = match reply {
-                    SdoReply::Done { .. } => Link::Configuring { step: step + 1, sent_us: 0 },
-                    SdoReply::Abort { code, .. } => Link::Faulted(DriveFault::SdoAbort(code)),
-                };
-            }
+            self.take_sdo_reply(reply);
         }
     }
 
-    /// The frames of this tick: start-up traffic, or SYNC + RPDO1 with
-    /// `command` [rad/s at the motor] clamped to `max_rad_s` (zero unless
-    /// running and `enable`). Also checks the heartbeat and SDO deadlines.
-    pub fn tick(&mut self, now_us: u64, command: f32, max_rad_s: f32, enable: bool, heartbeat_ms: u16, out: &mut Vec<RawFrame, 4>) {
+    fn take_sdo_reply(&mut self, reply: SdoReply) {
+        let Link::Configuring { step, .. } = self.link else { return };
+        let Some(&expected) = self.steps.get(step as usize) else { return };
+        let next = Link::Configuring { step: step + 1, sent_us: 0 };
+        self.link = match (expected, reply) {
+            (SdoStep::Write { index, sub, .. }, SdoReply::Done { index: i, subindex: s }) if (i, s) == (index, sub) => next,
+            (SdoStep::Check { index, sub, mask, expect }, SdoReply::Value { index: i, subindex: s, value }) if (i, s) == (index, sub) => {
+                if value & mask == expect {
+                    next
+                } else {
+                    Link::Faulted(DriveFault::Unexpected { index, value })
+                }
+            }
+            (_, SdoReply::Abort { index, subindex, code }) => Link::Faulted(DriveFault::SdoAbort { index, sub: subindex, code }),
+            // A reply to another object or of the wrong kind: still waiting (the timeout decides).
+            _ => self.link,
+        };
+    }
+
+    /// The frames of this tick: the runtime's heartbeat, start-up traffic, or
+    /// SYNC + RPDO1 with `command` [rad/s at the motor] clamped to `max_rad_s`
+    /// (zero unless running and `enable`). Also checks the heartbeat, SDO,
+    /// boot-up and enable deadlines. With `enable` false a running drive is
+    /// quick-stopped, then disabled.
+    pub fn tick(&mut self, now_us: u64, command: f32, max_rad_s: f32, enable: bool, out: &mut Vec<RawFrame, FRAMES_PER_TICK>) {
         out.clear();
+        if self.last_produced_us.is_none_or(|t| now_us.saturating_sub(t) >= self.producer_period_us) {
+            self.last_produced_us = Some(now_us);
+            let _ = out.push(canopen::heartbeat_frame(self.master));
+        }
         if let Some(t) = self.last_heartbeat_us {
-            if now_us.saturating_sub(t) > self.heartbeat_timeout_us && !self.faulted() {
-                self.link = Link::Faulted(DriveFault::HeartbeatLost);
+            if now_us.saturating_sub(t) > self.heartbeat_timeout_us {
+                self.latch(DriveFault::HeartbeatLost);
             }
         }
         match self.link {
-            Link::Boot => {}
+            Link::Boot { since_us: None } => {
+                // Start from a known state whatever the node was doing: its
+                // communication objects back to defaults, then its boot-up.
+                let _ = out.push(canopen::nmt(NmtCommand::ResetCommunication, self.node));
+                self.link = Link::Boot { since_us: Some(now_us) };
+            }
+            Link::Boot { since_us: Some(t) } => {
+                if now_us.saturating_sub(t) > BOOT_TIMEOUT_US {
+                    self.link = Link::Faulted(DriveFault::NoBootUp);
+                }
+            }
             Link::Faulted(_) => {
                 // Whatever the cause, tell the drive to stop: quick stop from
                 // operation, else disable voltage, with a zero setpoint.
                 self.controlword = canopen::next_controlword(self.state(), false, self.controlword);
                 let _ = out.push(canopen::rpdo1(self.node, self.controlword, 0));
             }
-            Link::Configuring { step, sent_us } => {
-                let hb = heartbeat_ms.to_le_bytes();
-                let write = match step {
-                    0 => Some((MODES_OF_OPERATION, [self.mode_of_operation as u8, 0], 1usize)),
-                    1 => Some((HEARTBEAT_PRODUCER, hb, 2)),
-                    _ => None,
-                };
-                match write {
-                    Some(((index, sub), value, len)) if sent_us == 0 => {
-                        if let Some(f) = canopen::sdo_download(self.node, index, sub, &value[..len]) {
-                            let _ = out.push(f);
+            Link::Configuring { step, sent_us } => match self.steps.get(step as usize) {
+                Some(&s) if sent_us == 0 => {
+                    let frame = match s {
+                        SdoStep::Check { index, sub, .. } => Some(canopen::sdo_upload(self.node, index, sub)),
+                        SdoStep::Write { index, sub, value, len } => {
+                            canopen::sdo_download(self.node, index, sub, &value.to_le_bytes()[..(len as usize).min(4)])
                         }
-                        self.link = Link::Configuring { step, sent_us: now_us.max(1) };
+                    };
+                    if let Some(f) = frame {
+                        let _ = out.push(f);
                     }
-                    Some(_) if now_us.saturating_sub(sent_us) > SDO_TIMEOUT_US => self.link = Link::Faulted(DriveFault::SdoTimeout),
-                    Some(_) => {}
-                    None => {
-                        let _ = out.push(canopen::nmt(NmtCommand::Start, self.node));
-                        self.link = Link::Enabling;
-                    }
+                    self.link = Link::Configuring { step, sent_us: now_us.max(1) };
                 }
-            }
-            Link::Enabling | Link::Running => {
+                Some(&s) if now_us.saturating_sub(sent_us) > SDO_TIMEOUT_US => {
+                    let (SdoStep::Check { index, sub, .. } | SdoStep::Write { index, sub, .. }) = s;
+                    self.link = Link::Faulted(DriveFault::SdoTimeout { index, sub });
+                }
+                Some(_) => {}
+                None => {
+                    let _ = out.push(canopen::nmt(NmtCommand::Start, self.node));
+                    self.link = Link::Enabling { since_us: now_us };
+                }
+            },
+            Link::Enabling { .. } | Link::Running => {
                 let state = self.state();
-                self.link = if state == DriveState::OperationEnabled { Link::Running } else { Link::Enabling };
+                self.link = match self.link {
+                    _ if state == DriveState::OperationEnabled => Link::Running,
+                    // Left operation without a fault (a quick stop asked here or by the drive).
+                    Link::Running => Link::Enabling { since_us: now_us },
+                    // The enable deadline runs only while enabling is asked for.
+                    Link::Enabling { .. } if !enable => Link::Enabling { since_us: now_us },
+                    Link::Enabling { since_us } if now_us.saturating_sub(since_us) > ENABLE_TIMEOUT_US => {
+                        Link::Faulted(DriveFault::EnableTimeout)
+                    }
+                    l => l,
+                };
                 self.controlword = canopen::next_controlword(state, enable, self.controlword);
                 let running = self.link == Link::Running && enable;
                 let rpm = if running { canopen::rpm_setpoint(command, max_rad_s) } else { 0 };
@@ -174,5 +341,12 @@ impl Drive {
                 let _ = out.push(canopen::rpdo1(self.node, self.controlword, rpm));
             }
         }
+    }
+
+    /// The frame that ends the session after a shutdown: NMT reset
+    /// communication, which also returns the drive's heartbeat consumer to
+    /// its default (off), so the drive does not fault once the runtime is gone.
+    pub fn release(&self) -> RawFrame {
+        canopen::nmt(NmtCommand::ResetCommunication, self.node)
     }
 }

@@ -15,6 +15,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod artifact;
+pub mod bus;
 pub mod canopen;
 pub mod control;
 pub mod drive;

@@ -1,8 +1,9 @@
 //! Sensor frames on the bus, as described in `schemas/sensors.dbc`: the F/T
 //! wrench (forces at `ft_cob_id`, torques at `ft_cob_id + 1`) and each
 //! IMU's gyro (`imu_cob_ids[i]`) and accelerometer (`imu_cob_ids[i] + 0x10`)
-//! frames. Little-endian signed 16-bit values with the DBC's scales, and a
-//! sequence counter that pairs a sample's two frames.
+//! frames, and the link encoder (`link_cob_id`: angle i32, velocity i16).
+//! Little-endian signed values with the DBC's scales, and a sequence counter
+//! that pairs a sample's two frames.
 
 use crate::canopen::RawFrame;
 
@@ -13,13 +14,25 @@ pub const GYRO_SCALE: f32 = 0.001;
 pub const ACC_SCALE: f32 = 0.005;
 /// The accelerometer frame's id is the gyro frame's plus this.
 pub const ACC_ID_OFFSET: u16 = 0x10;
+/// Link encoder: angle [rad] and velocity [rad/s] per raw unit.
+pub const LINK_ANGLE_SCALE: f32 = 1e-6;
+pub const LINK_VELOCITY_SCALE: f32 = 0.001;
+
+/// A value in raw units of `scale`, saturated to `[min, max]`; non-finite → 0.
+fn raw(v: f32, scale: f32, min: f32, max: f32) -> f32 {
+    if v.is_finite() {
+        libm::roundf(v / scale).clamp(min, max)
+    } else {
+        0.0
+    }
+}
 
 /// Three scaled values and a sequence number in a 7-byte frame.
 pub fn encode_triple(id: u16, values: [f32; 3], scale: f32, sequence: u8) -> RawFrame {
     let mut d = [0u8; 8];
     for (k, v) in values.iter().enumerate() {
-        let raw = if v.is_finite() { libm::roundf(v / scale).clamp(i16::MIN as f32, i16::MAX as f32) as i16 } else { 0 };
-        d[2 * k..2 * k + 2].copy_from_slice(&raw.to_le_bytes());
+        let r = raw(*v, scale, i16::MIN as f32, i16::MAX as f32) as i16;
+        d[2 * k..2 * k + 2].copy_from_slice(&r.to_le_bytes());
     }
     d[6] = sequence;
     RawFrame { id, len: 7, data: d }
@@ -32,6 +45,27 @@ pub fn decode_triple(f: &RawFrame, id: u16, scale: f32) -> Option<([f32; 3], u8)
     }
     let v = |k: usize| i16::from_le_bytes([f.data[2 * k], f.data[2 * k + 1]]) as f32 * scale;
     Some(([v(0), v(1), v(2)], f.data[6]))
+}
+
+/// The link encoder frame: angle [rad] as i32 (bytes 0–3), velocity
+/// [rad/s] as i16 (bytes 4–5), sequence (byte 6).
+pub fn encode_link(id: u16, angle: f32, velocity: f32, sequence: u8) -> RawFrame {
+    let mut d = [0u8; 8];
+    // ±2147 rad: f32 holds i32::MAX only approximately, so clamp below it.
+    d[..4].copy_from_slice(&(raw(angle, LINK_ANGLE_SCALE, -2.147e9, 2.147e9) as i32).to_le_bytes());
+    d[4..6].copy_from_slice(&(raw(velocity, LINK_VELOCITY_SCALE, i16::MIN as f32, i16::MAX as f32) as i16).to_le_bytes());
+    d[6] = sequence;
+    RawFrame { id, len: 7, data: d }
+}
+
+/// (angle [rad], velocity [rad/s], sequence) of a link encoder frame with `id`.
+pub fn decode_link(f: &RawFrame, id: u16) -> Option<(f32, f32, u8)> {
+    if f.id != id || f.len != 7 {
+        return None;
+    }
+    let angle = i32::from_le_bytes([f.data[0], f.data[1], f.data[2], f.data[3]]) as f32 * LINK_ANGLE_SCALE;
+    let velocity = i16::from_le_bytes([f.data[4], f.data[5]]) as f32 * LINK_VELOCITY_SCALE;
+    Some((angle, velocity, f.data[6]))
 }
 
 /// Pairs an IMU's gyro and accelerometer frames by sequence number.
@@ -67,6 +101,13 @@ mod tests {
         // Saturation at the int16 range, and a NaN sent as 0 (never a wrapped value).
         let s = encode_triple(0x021, [1e6, f32::NAN, -1e6], TORQUE_SCALE, 0);
         assert_eq!(s.bytes()[..6], [0xFF, 0x7F, 0x00, 0x00, 0x00, 0x80]);
+        // Link: −0.5 rad = −500000 µrad = 0xFFF85EE0; 1.5 rad/s = 1500 = 0x05DC.
+        let l = encode_link(0x022, -0.5, 1.5, 9);
+        assert_eq!(l.bytes(), &[0xE0, 0x5E, 0xF8, 0xFF, 0xDC, 0x05, 0x09]);
+        let (a, v, seq) = decode_link(&l, 0x022).unwrap();
+        assert!((a + 0.5).abs() < 1e-6 && (v - 1.5).abs() < 1e-6 && seq == 9);
+        assert_eq!(decode_link(&l, 0x023), None);
+        assert_eq!(encode_link(0x022, f32::INFINITY, f32::NAN, 0).bytes()[..6], [0; 6], "non-finite is sent as 0");
     }
 
     #[test]

@@ -1,22 +1,19 @@
-//! The simulated loop over the CAN bus: the sensors' samples leave as the
-//! frames of `schemas/sensors.dbc`, the simulated EPOS answers SYNC with its
-//! TPDOs and takes its setpoint from the runtime's RPDO, and the runtime's
-//! side decodes all of it with exo-runtime's own code. What the runtime then
-//! receives is quantised as on the wire (gyro 1 mrad/s, F/T 2 mNm, 1 rpm)
-//! and the drive's samples arrive one tick late (SYNC-triggered TPDOs).
-//! The link encoder is not on the bus yet (no TPDO maps it): its samples
-//! pass through.
+//! The simulated loop over the CAN bus. The world's side ([`WorldNodes`]):
+//! the sensors' samples leave as the frames of `schemas/sensors.dbc` and the
+//! simulated EPOS answers SYNC with its TPDOs and takes its setpoint from the
+//! runtime's RPDO. The runtime's side is exo-runtime's own
+//! [`exo_runtime::bus::LegBus`], as in `exo-run`. What the runtime receives
+//! is quantised as on the wire (gyro 1 mrad/s, F/T 2 mNm, 1 rpm, 1 µrad) and
+//! the drive's samples arrive one tick late (SYNC-triggered TPDOs).
 
 use crate::epos::EposNode;
 use crate::plant::{Physics, State};
 use exo_runtime::artifact::Gains;
+use exo_runtime::bus::LegBus;
 use exo_runtime::canopen::{rad_s_of_rpm, RawFrame};
-use exo_runtime::drive::Drive;
-use exo_runtime::sensors::{encode_triple, ImuAssembler, ACC_ID_OFFSET, ACC_SCALE, GYRO_SCALE, TORQUE_SCALE};
-use exo_runtime::tick::{DriveSample, ForceTorqueSample, ImuSample, LegInputs, IMUS};
-
-/// Motor encoder resolution as the EPOS counts it (4096-line, quadrature).
-const COUNTS_PER_REV: f64 = 16384.0;
+use exo_runtime::sensors::{encode_link, encode_triple, ACC_ID_OFFSET, ACC_SCALE, GYRO_SCALE, TORQUE_SCALE};
+use exo_runtime::tick::LegInputs;
+use std::f64::consts::PI;
 
 /// Bus traffic figures.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -28,114 +25,122 @@ pub struct Traffic {
 }
 
 impl Traffic {
-    fn count(&mut self, f: &RawFrame) {
+    pub fn count(&mut self, f: &RawFrame) {
         self.frames += 1;
         self.bits += 47 + 8 * f.len as u64;
     }
 }
 
-pub struct BusLoop {
-    epos: EposNode,
-    pub drive: Drive,
-    imus: [ImuAssembler; IMUS],
+/// The simulated nodes of one leg: the EPOS, the IMUs, the F/T sensor and the link encoder.
+#[derive(Debug, Clone)]
+pub struct WorldNodes {
+    pub epos: EposNode,
     sequence: u8,
-    /// TPDOs answered to the last SYNC, delivered with the next tick.
-    in_flight: Vec<RawFrame>,
-    pub traffic: Traffic,
-    /// A bus fault is acted out once.
-    injected: bool,
 }
 
-impl BusLoop {
+impl WorldNodes {
     pub fn new(g: &Gains) -> Self {
-        Self {
-            epos: EposNode::new(g.can.epos_node_id),
-            drive: Drive::new(g.can.epos_node_id, g.can.heartbeat_timeout_ms, g.can.drive_mode),
-            imus: [ImuAssembler::default(); IMUS],
-            sequence: 0,
-            in_flight: Vec::new(),
-            traffic: Traffic::default(),
-            injected: false,
-        }
+        Self { epos: EposNode::new(g.can.epos_node_id), sequence: 0 }
     }
 
-    /// Carry this tick's sensor readings (`direct`, as [`crate::sensors::Sensors`]
-    /// read them) and the drive's TPDOs over the bus; returns what the runtime decodes.
-    pub fn deliver(&mut self, g: &Gains, now_us: u64, direct: &LegInputs, p: &Physics, s: &State) -> LegInputs {
-        self.traffic.ticks += 1;
-        let mut frames = std::mem::take(&mut self.in_flight);
-        self.epos.advance(now_us, &mut frames);
+    /// This tick's frames from the nodes into `out`: the EPOS's boot-up and
+    /// heartbeat, and the samples the sensors read (`direct`, as
+    /// [`crate::sensors::Sensors`] gives them). The plant state `s` becomes
+    /// the EPOS's actual values for its next TPDOs.
+    pub fn transmit(&mut self, g: &Gains, now_us: u64, direct: &LegInputs, p: &Physics, s: &State, out: &mut Vec<RawFrame>) {
+        self.epos.advance(now_us, out);
         self.sequence = self.sequence.wrapping_add(1);
         for (i, imu) in direct.imu.iter().enumerate() {
             if let Some(sample) = imu {
                 let id = g.can.imu_cob_ids[i];
-                frames.push(encode_triple(id, sample.gyro, GYRO_SCALE, self.sequence));
-                frames.push(encode_triple(id + ACC_ID_OFFSET, sample.acc, ACC_SCALE, self.sequence));
+                out.push(encode_triple(id, sample.gyro, GYRO_SCALE, self.sequence));
+                out.push(encode_triple(id + ACC_ID_OFFSET, sample.acc, ACC_SCALE, self.sequence));
             }
         }
         if let Some(ft) = direct.force_torque {
             // The knee axis is the sensor's y: the torque frame carries τ_i as Ty.
-            frames.push(encode_triple(g.can.ft_cob_id + 1, [0.0, ft.tau_i, 0.0], TORQUE_SCALE, self.sequence));
+            out.push(encode_triple(g.can.ft_cob_id + 1, [0.0, ft.tau_i, 0.0], TORQUE_SCALE, self.sequence));
         }
-        // The EPOS's actual values for the next SYNC.
-        self.epos.position_counts = (p.n_r * s.phi_w * COUNTS_PER_REV / (2.0 * std::f64::consts::PI)).round() as i32;
-        self.epos.velocity_rpm = (p.n_r * s.dphi_w * 60.0 / (2.0 * std::f64::consts::PI)).round() as i32;
-
-        let mut out = LegInputs { mode: direct.mode, ..LegInputs::default() };
-        let before = self.drive.sample_us;
-        for f in &frames {
-            self.traffic.count(f);
-            self.drive.receive(now_us, f);
-            for (i, asm) in self.imus.iter_mut().enumerate() {
-                if let Some((gyro, acc)) = asm.receive(f, g.can.imu_cob_ids[i]) {
-                    out.imu[i] = Some(ImuSample { t_us: now_us, gyro, acc });
-                }
-            }
-            if let Some(([_, ty, _], _)) = exo_runtime::sensors::decode_triple(f, g.can.ft_cob_id + 1, TORQUE_SCALE) {
-                out.force_torque = Some(ForceTorqueSample { t_us: now_us, tau_i: ty });
-            }
+        if let Some(d) = direct.drive {
+            out.push(encode_link(g.can.link_cob_id, d.link_angle, d.link_velocity, self.sequence));
         }
-        let fresh = self.drive.sample_us != before;
-        let link = direct.drive.unwrap_or_default();
-        if fresh || self.drive.faulted() {
-            let (counts, rpm) = self.drive.actual();
-            out.drive = Some(DriveSample {
-                t_us: now_us,
-                motor_position: (counts as f64 * 2.0 * std::f64::consts::PI / COUNTS_PER_REV) as f32,
-                motor_velocity: rad_s_of_rpm(rpm),
-                link_angle: link.link_angle,
-                link_velocity: link.link_velocity,
-                fault: self.drive.faulted(),
-            });
-        }
-        out
+        let counts_per_rad = g.can.motor_counts_per_rev as f64 / (2.0 * PI);
+        self.epos.position_counts = (p.n_r * s.phi_w * counts_per_rad).round() as i32;
+        self.epos.velocity_rpm = (p.n_r * s.dphi_w * 60.0 / (2.0 * PI)).round() as i32;
     }
 
-    /// Act out a bus fault on the simulated EPOS (the first call only).
+    /// A frame from the runtime reaches the nodes; their answers go to `out`.
+    pub fn receive(&mut self, f: &RawFrame, out: &mut Vec<RawFrame>) {
+        self.epos.receive(f, out);
+    }
+
+    /// The setpoint the EPOS applies [rad/s at the motor].
+    pub fn setpoint_rad_s(&self) -> f64 {
+        rad_s_of_rpm(self.epos.setpoint_rpm) as f64
+    }
+}
+
+/// The world's nodes and the runtime's side on one in-process bus.
+pub struct BusLoop {
+    pub nodes: WorldNodes,
+    pub leg: LegBus,
+    /// The nodes' answers to the last tick's frames (TPDOs to SYNC, SDO
+    /// replies), delivered with the next tick.
+    in_flight: Vec<RawFrame>,
+    pub traffic: Traffic,
+    /// A bus fault is acted out once.
+    injected: bool,
+    /// The runtime's controller is bus-off: nothing it sends or should receive gets through.
+    bus_off: bool,
+}
+
+impl BusLoop {
+    pub fn new(g: &Gains) -> Self {
+        Self { nodes: WorldNodes::new(g), leg: LegBus::new(g), in_flight: Vec::new(), traffic: Traffic::default(), injected: false, bus_off: false }
+    }
+
+    /// Carry this tick's sensor readings (`direct`) and the drive's TPDOs
+    /// over the bus; returns what the runtime decodes.
+    pub fn deliver(&mut self, g: &Gains, now_us: u64, direct: &LegInputs, p: &Physics, s: &State) -> LegInputs {
+        self.traffic.ticks += 1;
+        let mut frames = std::mem::take(&mut self.in_flight);
+        self.nodes.transmit(g, now_us, direct, p, s, &mut frames);
+        if self.bus_off {
+            self.leg.bus_off();
+        } else {
+            for f in &frames {
+                self.traffic.count(f);
+                self.leg.receive(now_us, f);
+            }
+        }
+        LegInputs { mode: direct.mode, ..self.leg.take_inputs(now_us) }
+    }
+
+    /// Act out a bus fault (the first call only).
     pub fn inject(&mut self, fault: crate::faults::Fault) {
         if std::mem::replace(&mut self.injected, true) {
             return;
         }
         match fault {
-            crate::faults::Fault::Emergency => {
-                let mut frames = std::mem::take(&mut self.in_flight);
-                self.epos.fail(0x2310, &mut frames);
-                self.in_flight = frames;
-            }
-            crate::faults::Fault::HeartbeatLoss => self.epos.mute = true,
+            crate::faults::Fault::Emergency => self.nodes.epos.fail(0x2310, &mut self.in_flight),
+            crate::faults::Fault::HeartbeatLoss => self.nodes.epos.mute = true,
+            crate::faults::Fault::BusOff => self.bus_off = true,
+            crate::faults::Fault::DriveRefusesMode => self.nodes.epos.modes = &[3],
             _ => {}
         }
     }
 
-    /// Send the runtime's command (SYNC + RPDO1) and return the setpoint the
-    /// EPOS applies [rad/s at the motor].
-    pub fn command(&mut self, g: &Gains, now_us: u64, command: f32) -> f64 {
-        let mut out = heapless::Vec::<RawFrame, 4>::new();
-        self.drive.tick(now_us, command, g.limits.max_motor_velocity_rad_s, true, (g.can.heartbeat_timeout_ms / 4).max(1), &mut out);
-        for f in out.iter() {
-            self.traffic.count(f);
-            self.epos.receive(f, &mut self.in_flight);
+    /// Send the runtime's command (heartbeat, SYNC + RPDO1, or start-up
+    /// traffic) and return the setpoint the EPOS applies [rad/s at the motor].
+    pub fn command(&mut self, now_us: u64, command: f32) -> f64 {
+        let mut out = heapless::Vec::new();
+        self.leg.transmit(now_us, command, true, &mut out);
+        if !self.bus_off {
+            for f in out.iter() {
+                self.traffic.count(f);
+                self.nodes.receive(f, &mut self.in_flight);
+            }
         }
-        rad_s_of_rpm(self.epos.setpoint_rpm) as f64
+        self.nodes.setpoint_rad_s()
     }
 }

@@ -1,16 +1,35 @@
-//! A simulated Maxon EPOS on the bus: NMT, SDO writes, the CiA 402 state
-//! machine driven by the controlword, TPDOs on SYNC, heartbeats and EMCY.
-//! It speaks the same frames as the runtime's [`exo_runtime::drive`].
+//! A simulated Maxon EPOS on the bus: NMT, expedited SDO reads and writes on
+//! an object dictionary with PDO mapping (refused unless done in CiA 301's
+//! order), the CiA 402 state machine driven by the controlword, mapped
+//! TPDOs on SYNC and RPDOs on reception, heartbeat production and
+//! consumption, and EMCY. It is written from CiA 301/402 and the EPOS
+//! firmware specification, not from the runtime's [`exo_runtime::drive`],
+//! so that a start-up the runtime gets wrong fails here.
 
 use exo_runtime::canopen::{self, DriveState, RawFrame};
+use std::collections::BTreeMap;
+
+/// Device type 0x1000 of an EPOS: CiA 402, servo drive.
+pub const DEVICE_TYPE: u32 = 0x0002_0192;
+/// EMCY codes the simulated drive raises.
+pub const EMCY_HEARTBEAT: u16 = 0x8130;
+
+const ABORT_NO_OBJECT: u32 = 0x0602_0000;
+const ABORT_READ_ONLY: u32 = 0x0601_0002;
+const ABORT_NOT_MAPPABLE: u32 = 0x0604_0041;
+const ABORT_INVALID_VALUE: u32 = 0x0609_0030;
+const ABORT_DEVICE_STATE: u32 = 0x0800_0022;
+
+/// PDO communication (COB-ID) and mapping objects: (communication index, mapping index, COB function code).
+const RPDO1: (u16, u16, u16) = (0x1400, 0x1600, canopen::COB_RPDO1);
+const TPDOS: [(u16, u16, u16); 2] = [(0x1800, 0x1A00, canopen::COB_TPDO1), (0x1801, 0x1A01, canopen::COB_TPDO2)];
+const PDO_DISABLED: u32 = 0x8000_0000;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct EposNode {
     pub node: u8,
     pub operational: bool,
     pub state: DriveState,
-    pub mode_of_operation: i8,
-    pub heartbeat_ms: u16,
     /// The setpoint received in operation enabled [rpm].
     pub setpoint_rpm: i32,
     /// What the plant reports: position [counts], velocity [rpm].
@@ -18,25 +37,83 @@ pub struct EposNode {
     pub velocity_rpm: i32,
     /// Stop sending heartbeats (fault injection).
     pub mute: bool,
+    /// Answer SDO requests (off: an SDO timeout).
+    pub answer_sdo: bool,
+    /// Device type this node reports at 0x1000.
+    pub device_type: u32,
+    /// Modes of operation this node accepts at 0x6060 (the EPOS 24/5 takes
+    /// −2 and 3 among others; a node without one refuses it).
+    pub modes: &'static [i8],
     booted: bool,
+    now_us: u64,
     last_heartbeat_us: u64,
+    master_seen_us: Option<u64>,
+    od: BTreeMap<(u16, u8), u32>,
 }
 
 impl EposNode {
     pub fn new(node: u8) -> Self {
-        Self {
+        let mut n = Self {
             node,
             operational: false,
             state: DriveState::SwitchOnDisabled,
-            mode_of_operation: 0,
-            heartbeat_ms: 0,
             setpoint_rpm: 0,
             position_counts: 0,
             velocity_rpm: 0,
             mute: false,
+            answer_sdo: true,
+            device_type: DEVICE_TYPE,
+            modes: &[-2, 3],
             booted: false,
+            now_us: 0,
             last_heartbeat_us: 0,
+            master_seen_us: None,
+            od: BTreeMap::new(),
+        };
+        n.od.insert((0x6060, 0), 0);
+        n.od.insert((0x607F, 0), 25_000);
+        n.reset_communication();
+        n
+    }
+
+    /// Communication objects back to their defaults (CiA 301 reset
+    /// communication): PDOs disabled and unmapped, no heartbeat either way.
+    fn reset_communication(&mut self) {
+        let node = self.node as u32;
+        for (comm, map, cob) in std::iter::once(RPDO1).chain(TPDOS) {
+            self.od.insert((comm, 1), PDO_DISABLED | (cob as u32 + node));
+            self.od.insert((comm, 2), if comm == RPDO1.0 { 255 } else { 1 });
+            self.od.insert((map, 0), 0);
+            for sub in 1..=8 {
+                self.od.insert((map, sub), 0);
+            }
         }
+        self.od.insert((0x1017, 0), 0);
+        self.od.insert((0x1016, 1), 0);
+        self.operational = false;
+        self.booted = false;
+        self.master_seen_us = None;
+    }
+
+    /// The value of an object the node holds.
+    pub fn object(&self, index: u16, sub: u8) -> Option<u32> {
+        match (index, sub) {
+            (0x1000, 0) => Some(self.device_type),
+            // Modes of operation display follows the mode written.
+            (0x6061, 0) => self.od.get(&(0x6060, 0)).copied(),
+            (0x6041, 0) => Some(self.statusword() as u32),
+            (0x6064, 0) => Some(self.position_counts as u32),
+            (0x606C, 0) => Some(self.velocity_rpm as u32),
+            _ => self.od.get(&(index, sub)).copied(),
+        }
+    }
+
+    pub fn mode_of_operation(&self) -> i8 {
+        self.object(0x6060, 0).unwrap_or(0) as u8 as i8
+    }
+
+    pub fn heartbeat_ms(&self) -> u16 {
+        self.object(0x1017, 0).unwrap_or(0) as u16
     }
 
     fn statusword(&self) -> u16 {
@@ -58,40 +135,103 @@ impl EposNode {
         self.state = DriveState::Fault;
         self.setpoint_rpm = 0;
         let c = code.to_le_bytes();
-        out.extend(RawFrame::new(0x080 + self.node as u16, &[c[0], c[1], 0x01, 0, 0, 0, 0, 0]));
+        out.extend(RawFrame::new(canopen::COB_EMCY + self.node as u16, &[c[0], c[1], 0x01, 0, 0, 0, 0, 0]));
     }
 
-    /// React to one frame on the bus; answers go to `out`.
-    pub fn receive(&mut self, f: &RawFrame, out: &mut Vec<RawFrame>) {
-        let node = self.node as u16;
-        if f.id == 0 && f.len == 2 && (f.data[1] == self.node || f.data[1] == 0) {
-            match f.data[0] {
-                0x01 => self.operational = true,
-                0x02 | 0x80 => self.operational = false,
-                0x81 | 0x82 => *self = Self { booted: false, ..Self::new(self.node) },
+    /// Bytes an object occupies in a PDO, if this node can map it there.
+    fn mappable(entry: u32, receive: bool) -> bool {
+        let allowed: &[u32] = if receive { &[0x6040_0010, 0x206B_0020, 0x60FF_0020] } else { &[0x6041_0010, 0x6064_0020, 0x606C_0020] };
+        allowed.contains(&entry)
+    }
+
+    /// An expedited SDO write; the abort code when refused.
+    fn write(&mut self, index: u16, sub: u8, value: u32) -> Result<(), u32> {
+        let pdo = std::iter::once((RPDO1, true)).chain(TPDOS.map(|t| (t, false))).find(|((c, m, _), _)| *c == index || *m == index);
+        match (index, sub) {
+            (0x1000, _) | (0x6041, _) | (0x6061, _) | (0x6064, _) | (0x606C, _) => return Err(ABORT_READ_ONLY),
+            (0x6060, 0) if self.modes.contains(&(value as u8 as i8)) => {}
+            (0x6060, 0) => return Err(ABORT_INVALID_VALUE),
+            (0x1017, 0) | (0x1016, 1) | (0x607F, 0) => {}
+            _ => {
+                let Some(((comm, map, _), receive)) = pdo else { return Err(ABORT_NO_OBJECT) };
+                let disabled = self.od[&(comm, 1)] & PDO_DISABLED != 0;
+                if index == comm {
+                    if !(1..=2).contains(&sub) {
+                        return Err(ABORT_NO_OBJECT);
+                    }
+                } else {
+                    // CiA 301: a mapping changes only while its PDO is disabled,
+                    // its entries only while the count is 0.
+                    match sub {
+                        0 if !disabled => return Err(ABORT_DEVICE_STATE),
+                        0 if value > 8 || (1..=value as u8).any(|s| self.od[&(map, s)] == 0) => return Err(ABORT_INVALID_VALUE),
+                        0 => {}
+                        1..=8 if !disabled || self.od[&(map, 0)] != 0 => return Err(ABORT_DEVICE_STATE),
+                        1..=8 if !Self::mappable(value, receive) => return Err(ABORT_NOT_MAPPABLE),
+                        1..=8 => {}
+                        _ => return Err(ABORT_NO_OBJECT),
+                    }
+                }
+            }
+        }
+        self.od.insert((index, sub), value);
+        Ok(())
+    }
+
+    fn answer_sdo(&mut self, f: &RawFrame, out: &mut Vec<RawFrame>) {
+        let (index, sub) = (u16::from_le_bytes([f.data[1], f.data[2]]), f.data[3]);
+        let value = u32::from_le_bytes([f.data[4], f.data[5], f.data[6], f.data[7]]);
+        let reply = match f.data[0] {
+            0x40 => self.object(index, sub).map(|v| (0x43, v)).ok_or(ABORT_NO_OBJECT),
+            // Expedited download, size indicated: bits 3..2 count unused bytes.
+            c @ (0x23 | 0x27 | 0x2B | 0x2F) => {
+                let used = 4 - ((c >> 2) & 3) as u32;
+                self.write(index, sub, value & (u32::MAX >> (32 - 8 * used))).map(|()| (0x60, 0))
+            }
+            _ => Err(0x0504_0001),
+        };
+        let (command, data) = match reply {
+            Ok(r) => r,
+            Err(code) => (0x80, code),
+        };
+        let i = index.to_le_bytes();
+        let d = data.to_le_bytes();
+        out.extend(RawFrame::new(canopen::COB_SDO_RX + self.node as u16, &[command, i[0], i[1], sub, d[0], d[1], d[2], d[3]]));
+    }
+
+    /// The mapped objects of a PDO, with their sizes in bytes.
+    fn mapping(&self, map: u16) -> impl Iterator<Item = (u16, usize)> + '_ {
+        let count = self.od[&(map, 0)] as u8;
+        (1..=count).map(move |s| {
+            let e = self.od[&(map, s)];
+            ((e >> 16) as u16, (e & 0xFF) as usize / 8)
+        })
+    }
+
+    fn cob_id(&self, comm: u16) -> Option<u16> {
+        let c = self.od[&(comm, 1)];
+        (c & PDO_DISABLED == 0).then_some((c & 0x7FF) as u16)
+    }
+
+    fn take_rpdo(&mut self, f: &RawFrame) {
+        let entries: Vec<(u16, usize)> = self.mapping(RPDO1.1).collect();
+        if entries.iter().map(|e| e.1).sum::<usize>() != f.len as usize {
+            return; // a length error: the real drive raises EMCY 0x8210
+        }
+        let mut at = 0;
+        let mut controlword = None;
+        let mut setpoint = None;
+        for (object, size) in entries {
+            let raw = f.data[at..at + size].iter().rev().fold(0u32, |v, &b| v << 8 | b as u32);
+            at += size;
+            match object {
+                0x6040 => controlword = Some(raw as u16),
+                0x206B if self.mode_of_operation() == -2 => setpoint = Some(raw as i32),
+                0x60FF if self.mode_of_operation() == 3 => setpoint = Some(raw as i32),
                 _ => {}
             }
-        } else if f.id == canopen::COB_SDO_TX + node && f.len == 8 {
-            let index = u16::from_le_bytes([f.data[1], f.data[2]]);
-            let (sub, value) = (f.data[3], f.data[4]);
-            let reply = match (index, sub) {
-                (0x6060, 0) if value == 0xFE || value == 3 => {
-                    self.mode_of_operation = value as i8;
-                    0x60
-                }
-                (0x1017, 0) => {
-                    self.heartbeat_ms = u16::from_le_bytes([f.data[4], f.data[5]]);
-                    0x60
-                }
-                _ => 0x80,
-            };
-            let mut d = [reply, f.data[1], f.data[2], sub, 0, 0, 0, 0];
-            if reply == 0x80 {
-                d[4..8].copy_from_slice(&0x0609_0030u32.to_le_bytes());
-            }
-            out.extend(RawFrame::new(canopen::COB_SDO_RX + node, &d));
-        } else if f.id == canopen::COB_RPDO1 + node && f.len == 6 && self.operational {
-            let cw = u16::from_le_bytes([f.data[0], f.data[1]]);
+        }
+        if let Some(cw) = controlword {
             self.state = match (self.state, cw & 0x8F) {
                 (DriveState::Fault, c) if c & 0x80 != 0 => DriveState::SwitchOnDisabled,
                 (DriveState::Fault, _) => DriveState::Fault,
@@ -102,26 +242,74 @@ impl EposNode {
                 (DriveState::SwitchedOn, 0x0F) | (DriveState::OperationEnabled, 0x0F) => DriveState::OperationEnabled,
                 (s, _) => s,
             };
-            let rpm = i32::from_le_bytes([f.data[2], f.data[3], f.data[4], f.data[5]]);
-            self.setpoint_rpm = if self.state == DriveState::OperationEnabled { rpm } else { 0 };
-        } else if f.id == canopen::COB_SYNC && f.len == 0 && self.operational {
-            let sw = self.statusword().to_le_bytes();
-            let p = self.position_counts.to_le_bytes();
-            out.extend(RawFrame::new(canopen::COB_TPDO1 + node, &[sw[0], sw[1], p[0], p[1], p[2], p[3]]));
-            out.extend(RawFrame::new(canopen::COB_TPDO2 + node, &self.velocity_rpm.to_le_bytes()));
+        }
+        let limit = self.object(0x607F, 0).unwrap_or(0) as i32;
+        self.setpoint_rpm = match (self.state, setpoint) {
+            (DriveState::OperationEnabled, Some(rpm)) => rpm.clamp(-limit, limit),
+            (DriveState::OperationEnabled, None) => self.setpoint_rpm,
+            _ => 0,
+        };
+    }
+
+    fn send_tpdos(&self, out: &mut Vec<RawFrame>) {
+        for (comm, map, _) in TPDOS {
+            let Some(id) = self.cob_id(comm) else { continue };
+            let mut data = Vec::new();
+            for (object, size) in self.mapping(map) {
+                let v = self.object(object, 0).unwrap_or(0);
+                data.extend_from_slice(&v.to_le_bytes()[..size]);
+            }
+            out.extend(RawFrame::new(id, &data));
         }
     }
 
-    /// Time passes: boot-up once, then heartbeats at the configured period.
+    /// React to one frame on the bus; answers go to `out`.
+    pub fn receive(&mut self, f: &RawFrame, out: &mut Vec<RawFrame>) {
+        let node = self.node as u16;
+        let consumer = self.object(0x1016, 1).unwrap_or(0);
+        if f.id == 0 && f.len == 2 && (f.data[1] == self.node || f.data[1] == 0) {
+            match f.data[0] {
+                0x01 => self.operational = true,
+                0x02 | 0x80 => self.operational = false,
+                0x81 => {
+                    *self = Self { mute: self.mute, answer_sdo: self.answer_sdo, device_type: self.device_type, modes: self.modes, ..Self::new(self.node) }
+                }
+                0x82 => self.reset_communication(),
+                _ => {}
+            }
+        } else if f.id == canopen::COB_SDO_TX + node && f.len == 8 {
+            if self.answer_sdo {
+                self.answer_sdo(f, out);
+            }
+        } else if Some(f.id) == self.cob_id(RPDO1.0) && self.operational {
+            self.take_rpdo(f);
+        } else if f.id == canopen::COB_SYNC && f.len == 0 && self.operational {
+            self.send_tpdos(out);
+        } else if consumer != 0 && f.id == canopen::COB_HEARTBEAT + (consumer >> 16 & 0x7F) as u16 {
+            self.master_seen_us = Some(self.now_us);
+        }
+    }
+
+    /// Time passes: boot-up once, then heartbeats at the configured period,
+    /// and the consumer's watch of the runtime's heartbeat (0x1016).
     pub fn advance(&mut self, now_us: u64, out: &mut Vec<RawFrame>) {
+        self.now_us = now_us;
         let state = if self.operational { 0x05 } else { 0x7F };
+        let period_us = self.heartbeat_ms() as u64 * 1000;
         if !self.booted {
             self.booted = true;
             self.last_heartbeat_us = now_us;
             out.extend(RawFrame::new(canopen::COB_HEARTBEAT + self.node as u16, &[0x00]));
-        } else if self.heartbeat_ms > 0 && !self.mute && now_us - self.last_heartbeat_us >= self.heartbeat_ms as u64 * 1000 {
+        } else if period_us > 0 && !self.mute && now_us - self.last_heartbeat_us >= period_us {
             self.last_heartbeat_us = now_us;
             out.extend(RawFrame::new(canopen::COB_HEARTBEAT + self.node as u16, &[state]));
+        }
+        let consumer_us = (self.object(0x1016, 1).unwrap_or(0) & 0xFFFF) as u64 * 1000;
+        if let Some(seen) = self.master_seen_us {
+            if consumer_us > 0 && now_us.saturating_sub(seen) > consumer_us && self.state != DriveState::Fault {
+                self.master_seen_us = None;
+                self.fail(EMCY_HEARTBEAT, out);
+            }
         }
     }
 }
@@ -129,16 +317,33 @@ impl EposNode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exo_runtime::artifact::DriveMode;
-    use exo_runtime::drive::{Drive, DriveFault, Link};
+    use exo_runtime::artifact::{CanConfig, DriveMode};
+    use exo_runtime::drive::{Drive, DriveFault, Link, STARTUP_STEPS};
 
-    /// The runtime's drive and the simulated EPOS on one in-process bus.
+    fn can(node: u8, mode: DriveMode) -> CanConfig {
+        CanConfig {
+            bitrate: 1_000_000,
+            epos_node_id: node,
+            master_node_id: 0x7F,
+            drive_mode: mode,
+            ft_cob_id: 0x20,
+            imu_cob_ids: [0x30, 0x31, 0x32],
+            link_cob_id: 0x22,
+            motor_counts_per_rev: 2000,
+            heartbeat_timeout_ms: 100,
+        }
+    }
+
+    /// The runtime's drive and the simulated EPOS on one in-process bus;
+    /// `each` may change the node or the bus per tick. Frames the runtime
+    /// sends pass through `deliver` (false: lost).
     fn run(
         ticks: std::ops::Range<u64>,
         drive: &mut Drive,
         epos: &mut EposNode,
         command: f32,
         mut each: impl FnMut(u64, &mut EposNode, &mut Vec<RawFrame>),
+        deliver: impl Fn(&RawFrame) -> bool,
     ) {
         let mut out = heapless::Vec::new();
         for k in ticks {
@@ -149,8 +354,8 @@ mod tests {
             for f in bus.drain(..) {
                 drive.receive(now, &f);
             }
-            drive.tick(now, command, 600.0, true, 20, &mut out);
-            for f in out.iter() {
+            drive.tick(now, command, 600.0, true, &mut out);
+            for f in out.iter().filter(|f| deliver(f)) {
                 epos.receive(f, &mut bus);
             }
             for f in bus.drain(..) {
@@ -159,62 +364,172 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_runtime_configures_starts_and_enables_the_epos_and_the_setpoint_arrives_in_rpm() {
-        let mut drive = Drive::new(1, 100, DriveMode::EposVelocity);
+    fn all(_: &RawFrame) -> bool {
+        true
+    }
+
+    /// Ticks from power-on to operation enabled, with a margin: the NMT
+    /// reset and boot-up, one SDO per tick, NMT start, and two ticks per
+    /// CiA 402 transition (the TPDO answers the SYNC before the RPDO acts).
+    const T0: u64 = STARTUP_STEPS as u64 + 20;
+
+    fn started(mode: DriveMode, command: f32) -> (Drive, EposNode) {
+        let mut drive = Drive::new(&can(1, mode), 600.0);
         let mut epos = EposNode::new(1);
-        run(0..20, &mut drive, &mut epos, 104.719_76, |_, _, _| {});
-        assert_eq!(epos.mode_of_operation, -2, "EPOS velocity mode by SDO");
-        assert_eq!(epos.heartbeat_ms, 20);
+        run(0..T0, &mut drive, &mut epos, command, |_, _, _| {}, all);
+        (drive, epos)
+    }
+
+    #[test]
+    fn the_runtime_configures_maps_starts_and_enables_the_epos_and_the_setpoint_arrives_in_rpm() {
+        let (drive, epos) = started(DriveMode::EposVelocity, 104.719_76);
+        assert_eq!(drive.link(), Link::Running, "{:?}", drive.fault());
+        assert_eq!(epos.mode_of_operation(), -2, "EPOS velocity mode by SDO");
+        assert_eq!(epos.heartbeat_ms(), 25, "a quarter of the 100 ms timeout");
+        assert_eq!(epos.object(0x1016, 1), Some(0x007F_0064), "consumes node 0x7F's heartbeat, 100 ms");
+        assert_eq!(epos.object(0x607F, 0), Some(5730), "600 rad/s = 5730 rpm");
+        // The PDO mapping the runtime wrote, as the drive holds it.
+        assert_eq!((epos.object(0x1600, 0), epos.object(0x1600, 1), epos.object(0x1600, 2)), (Some(2), Some(0x6040_0010), Some(0x206B_0020)));
+        assert_eq!((epos.object(0x1A00, 1), epos.object(0x1A00, 2), epos.object(0x1A01, 1)), (Some(0x6041_0010), Some(0x6064_0020), Some(0x606C_0020)));
+        assert_eq!(epos.object(0x1400, 1), Some(0x201), "RPDO1 enabled at 0x200 + node");
         assert!(epos.operational, "NMT start");
         assert_eq!(epos.state, DriveState::OperationEnabled);
-        assert_eq!(drive.link(), Link::Running);
         assert_eq!(epos.setpoint_rpm, 1000, "104.72 rad/s = 1000 rpm");
-        assert!(!drive.faulted());
-        // CiA 402 profile velocity (EPOS2/EPOS4) is mode 3.
-        let mut drive = Drive::new(1, 100, DriveMode::ProfileVelocity);
-        let mut epos = EposNode::new(1);
-        run(0..20, &mut drive, &mut epos, 10.0, |_, _, _| {});
-        assert_eq!((epos.mode_of_operation, drive.link()), (3, Link::Running));
+        // The TPDOs come back as mapped: the drive reads the position the node reports.
+        let (mut drive, mut epos) = (drive, epos);
+        epos.position_counts = -12_345;
+        epos.velocity_rpm = 321;
+        run(T0..T0 + 2, &mut drive, &mut epos, 0.0, |_, _, _| {}, all);
+        assert_eq!(drive.actual(), (-12_345, 321));
+        // CiA 402 profile velocity (EPOS2/EPOS4) is mode 3, target 0x60FF.
+        let (drive, epos) = started(DriveMode::ProfileVelocity, 10.0);
+        assert_eq!((epos.mode_of_operation(), drive.link()), (3, Link::Running));
+        assert_eq!((epos.object(0x1600, 2), epos.setpoint_rpm), (Some(0x60FF_0020), 95));
+    }
+
+    #[test]
+    fn the_simulated_epos_refuses_a_mapping_out_of_order() {
+        // The oracle must be strict for the start-up test to mean anything.
+        let mut e = EposNode::new(1);
+        assert_eq!(e.write(0x1600, 1, 0x6041_0010), Err(ABORT_NOT_MAPPABLE), "statusword into a receive PDO");
+        e.write(0x1600, 1, 0x6040_0010).unwrap();
+        assert_eq!(e.write(0x1600, 0, 2), Err(ABORT_INVALID_VALUE), "count over an empty entry");
+        e.write(0x1600, 0, 1).unwrap();
+        assert_eq!(e.write(0x1600, 2, 0x206B_0020), Err(ABORT_DEVICE_STATE), "an entry while the count is not 0");
+        assert_eq!(e.write(0x1000, 0, 1), Err(ABORT_READ_ONLY));
+        assert_eq!(e.write(0x6060, 0, 6), Err(ABORT_INVALID_VALUE), "homing is not a mode this node takes");
+        e.write(0x1400, 1, 0x201).unwrap();
+        assert_eq!(e.write(0x1600, 0, 0), Err(ABORT_DEVICE_STATE), "mapping while the PDO is enabled");
     }
 
     #[test]
     fn a_lost_heartbeat_an_emergency_and_a_drive_fault_are_faults() {
-        let mut drive = Drive::new(1, 100, DriveMode::EposVelocity);
-        let mut epos = EposNode::new(1);
-        run(0..20, &mut drive, &mut epos, 0.0, |_, _, _| {});
+        let (mut drive, mut epos) = started(DriveMode::EposVelocity, 0.0);
         epos.mute = true;
-        // 20 ms heartbeats, 100 ms timeout: faulted within 21 ticks of the last one.
-        run(20..30, &mut drive, &mut epos, 0.0, |_, _, _| {});
+        // 25 ms heartbeats, 100 ms timeout: faulted within 21 ticks of the last one.
+        run(T0..T0 + 10, &mut drive, &mut epos, 0.0, |_, _, _| {}, all);
         assert_eq!(drive.link(), Link::Running, "still within the timeout");
-        run(30..45, &mut drive, &mut epos, 0.0, |_, _, _| {});
+        run(T0 + 10..T0 + 25, &mut drive, &mut epos, 0.0, |_, _, _| {}, all);
         assert_eq!(drive.link(), Link::Faulted(DriveFault::HeartbeatLost));
         // The runtime quick-stops a drive it lost, then disables it.
         assert_eq!((epos.state, epos.setpoint_rpm), (DriveState::SwitchOnDisabled, 0));
 
-        let mut drive = Drive::new(1, 100, DriveMode::EposVelocity);
-        let mut epos = EposNode::new(1);
-        run(0..40, &mut drive, &mut epos, 50.0, |k, e, bus| {
-            if k == 30 {
+        let (mut drive, mut epos) = started(DriveMode::EposVelocity, 50.0);
+        run(T0..T0 + 20, &mut drive, &mut epos, 50.0, |k, e, bus| {
+            if k == T0 + 10 {
                 e.fail(0x2310, bus);
             }
-        });
+        }, all);
         assert_eq!(drive.link(), Link::Faulted(DriveFault::Emergency(0x2310)), "over current");
+        assert_eq!(drive.fault().unwrap().to_string(), "EMCY 0x2310 (over current)");
         assert_eq!(epos.setpoint_rpm, 0, "a faulted drive gets no setpoint");
     }
 
     #[test]
-    fn an_sdo_abort_stops_the_start_up() {
-        let mut drive = Drive::new(2, 100, DriveMode::EposVelocity);
-        // A node answering for id 2 that refuses every write.
-        let mut bus = Vec::new();
-        drive.receive(0, &RawFrame::new(0x702, &[0x00]).unwrap());
+    fn the_drive_stops_by_itself_when_the_runtime_falls_silent() {
+        let (mut drive, mut epos) = started(DriveMode::EposVelocity, 50.0);
+        assert_ne!(epos.setpoint_rpm, 0);
+        // From tick 40 nothing the runtime sends arrives (crashed, cable off).
+        let mut emcy = None;
+        run(T0..T0 + 30, &mut drive, &mut epos, 50.0, |_, _, bus| {
+            emcy = emcy.or(bus.iter().find(|f| f.id == 0x081).copied());
+        }, |_| false);
+        assert_eq!(epos.state, DriveState::Fault);
+        assert_eq!(epos.setpoint_rpm, 0);
+        assert_eq!(emcy.map(|f| u16::from_le_bytes([f.data[0], f.data[1]])), Some(EMCY_HEARTBEAT));
+    }
+
+    #[test]
+    fn start_up_failures_name_their_cause() {
+        // An SDO abort: a node answering for id 2 that refuses every write.
+        let mut drive = Drive::new(&can(2, DriveMode::EposVelocity), 600.0);
         let mut out = heapless::Vec::new();
-        drive.tick(5000, 0.0, 600.0, true, 20, &mut out);
-        assert_eq!(out[0].id, 0x602);
-        let abort = RawFrame::new(0x582, &[0x80, 0x60, 0x60, 0, 0x00, 0x00, 0x02, 0x06]).unwrap();
-        bus.push(abort);
-        drive.receive(10_000, &bus[0]);
-        assert_eq!(drive.link(), Link::Faulted(DriveFault::SdoAbort(0x0602_0000)));
+        drive.tick(0, 0.0, 600.0, true, &mut out);
+        assert_eq!(out.iter().map(|f| f.id).collect::<Vec<_>>(), [0x77F, 0x000], "the runtime's heartbeat and the NMT reset");
+        assert_eq!(out[1].bytes(), &[0x82, 0x02], "reset communication of node 2");
+        drive.receive(1000, &RawFrame::new(0x702, &[0x00]).unwrap());
+        drive.tick(5000, 0.0, 600.0, true, &mut out);
+        assert_eq!(out[0].bytes(), &[0x40, 0x00, 0x10, 0, 0, 0, 0, 0], "first the device type is read");
+        let abort = RawFrame::new(0x582, &[0x80, 0x00, 0x10, 0, 0x00, 0x00, 0x02, 0x06]).unwrap();
+        drive.receive(10_000, &abort);
+        assert_eq!(drive.link(), Link::Faulted(DriveFault::SdoAbort { index: 0x1000, sub: 0, code: 0x0602_0000 }));
+        assert!(drive.fault().unwrap().to_string().contains("object does not exist"));
+
+        // A node that does not answer SDOs: timeout after 50 ms, naming the object.
+        let mut drive = Drive::new(&can(1, DriveMode::EposVelocity), 600.0);
+        let mut epos = EposNode::new(1);
+        epos.answer_sdo = false;
+        run(0..20, &mut drive, &mut epos, 0.0, |_, _, _| {}, all);
+        assert_eq!(drive.link(), Link::Faulted(DriveFault::SdoTimeout { index: 0x1000, sub: 0 }));
+
+        // Not a drive: a CiA 401 I/O module at the drive's id.
+        let mut drive = Drive::new(&can(1, DriveMode::EposVelocity), 600.0);
+        let mut epos = EposNode::new(1);
+        epos.device_type = 0x000F_0191;
+        run(0..10, &mut drive, &mut epos, 0.0, |_, _, _| {}, all);
+        assert_eq!(drive.link(), Link::Faulted(DriveFault::Unexpected { index: 0x1000, value: 0x000F_0191 }));
+
+        // Nobody at the id: no boot-up within 2 s.
+        let mut drive = Drive::new(&can(1, DriveMode::EposVelocity), 600.0);
+        for k in 0..=400 {
+            drive.tick(k * 5000, 0.0, 600.0, true, &mut out);
+        }
+        assert_eq!(drive.link(), Link::Boot { since_us: Some(0) }, "2 s not yet over");
+        drive.tick(2_005_000, 0.0, 600.0, true, &mut out);
+        assert_eq!(drive.link(), Link::Faulted(DriveFault::NoBootUp));
+    }
+
+    #[test]
+    fn a_drive_left_in_fault_or_operation_is_taken_over_cleanly() {
+        // The previous session ended without a reset: operational, in fault.
+        let mut epos = EposNode::new(1);
+        epos.advance(0, &mut Vec::new());
+        epos.operational = true;
+        epos.state = DriveState::Fault;
+        let mut drive = Drive::new(&can(1, DriveMode::EposVelocity), 600.0);
+        run(1..T0 + 4, &mut drive, &mut epos, 10.0, |_, _, _| {}, all);
+        assert_eq!(drive.link(), Link::Running, "NMT reset, boot-up, fault reset: {:?}", drive.fault());
+        assert_eq!(epos.state, DriveState::OperationEnabled);
+        // A fault that does not reset: enabling gives up after 1 s.
+        let mut drive = Drive::new(&can(1, DriveMode::EposVelocity), 600.0);
+        let mut epos = EposNode::new(1);
+        run(0..300, &mut drive, &mut epos, 0.0, |k, e, _| {
+            if k > STARTUP_STEPS as u64 + 2 {
+                e.state = DriveState::Fault;
+            }
+        }, all);
+        assert_eq!(drive.link(), Link::Faulted(DriveFault::EnableTimeout));
+    }
+
+    #[test]
+    fn bus_off_faults_the_drive_and_the_command_is_zero() {
+        let (mut drive, _) = started(DriveMode::EposVelocity, 50.0);
+        drive.bus_off();
+        assert_eq!(drive.fault(), Some(DriveFault::BusOff));
+        let mut out = heapless::Vec::new();
+        drive.tick(1_000_000, 50.0, 600.0, true, &mut out);
+        let rpdo = out.iter().find(|f| f.id == 0x201).unwrap();
+        assert_eq!(&rpdo.bytes()[2..6], &[0; 4], "zero setpoint");
+        assert_eq!(u16::from_le_bytes([rpdo.data[0], rpdo.data[1]]), canopen::CW_QUICK_STOP);
     }
 }

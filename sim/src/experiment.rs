@@ -4,12 +4,9 @@
 
 use crate::bus::{BusLoop, Traffic};
 use crate::faults::{Fault, Injector};
-use crate::human;
 use crate::metrics::Metrics;
-use crate::motion::{Free, Gait, Motion, MotionSample, GAIT_PERIOD_S};
-use crate::plant::{Input, Physics, State};
-use crate::rng::Rng;
-use crate::sensors::{Geometry, SegmentPose, SensorConfig, Sensors};
+use crate::scene::Scene;
+use crate::sensors::SensorConfig;
 use crate::world::{DriveModel, Mismatch, Subject};
 use exo_runtime::artifact::Gains;
 use exo_runtime::control::ControllerKind;
@@ -140,33 +137,18 @@ pub struct Run {
 /// the same draw for every controller with the same seed, so controllers
 /// meet the same person.
 pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run {
-    let mut rng = Rng::new(setup.seed);
-    let subject = Subject::nominal(world).drawn(&setup.mismatch, &mut rng.fork());
-    let mut motion = match setup.experiment {
-        Experiment::Gait => Motion::Gait(Gait::new(rng.fork(), GAIT_PERIOD_S, setup.stride_variability)),
-        Experiment::Free => {
-            let modes = world.modes.len();
-            let chain = world.chain.iter().take(modes).map(|row| row[..modes].iter().map(|&p| p as f64).collect()).collect();
-            Motion::Free(Free::new(rng.fork(), 1.57, chain))
-        }
-    };
-    let mut sensors = Sensors::new(setup.sensors, Geometry::default(), g.estimator.imu_rate_hz as f64, rng.fork());
+    let mut scene = Scene::new(world, g, setup);
     let kind = match actuation {
         Actuation::Runtime(k) => k,
         Actuation::MotorOff => ControllerKind::Markovian,
     };
     let mut leg = Leg::new(kind);
-    let drive = subject.drive(setup.drive);
     let ts = g.ts_s as f64;
     let ticks = (setup.seconds / ts).round() as usize;
     let mut metrics = Metrics::new(world.modes.len());
     let mut samples = Vec::with_capacity(if setup.record { ticks } else { 0 });
     let mut stop = None;
 
-    // Start at rest on the first posture of the motion.
-    let mut m: MotionSample = motion.sample(0.0);
-    let phi0 = m.knee[0];
-    let mut s = State { phi_w: phi0, phi_r: phi0, phi_h: phi0, ..State::default() };
     let needs_bus = setup.fault.is_some_and(|(f, _)| f.needs_bus());
     let mut bus = (setup.bus || needs_bus).then(|| BusLoop::new(g));
     let mut injector = setup.fault.map(|(f, at)| Injector::new(f, (at * 1e6).round() as u64));
@@ -179,21 +161,11 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
         max_command_after: 0.0,
         already_stopped: false,
     });
-    let impedance_of = |mode: usize| subject.modes[mode.min(subject.modes.len() - 1)];
-    let mut impedance = impedance_of(m.mode);
-    let follow = if setup.impedance_time_constant_s > 0.0 { 1.0 - (-ts / setup.impedance_time_constant_s).exp() } else { 1.0 };
     for k in 0..ticks {
         let t = k as f64 * ts;
-        if k > 0 {
-            m = motion.sample(t);
-        }
-        let target = impedance_of(m.mode);
-        impedance.0 += follow * (target.0 - impedance.0);
-        impedance.1 += follow * (target.1 - impedance.1);
-        let p = Physics { k_h: impedance.0, b_h: impedance.1, ..subject.plant };
         let now_us = (t * 1e6).round() as u64;
-        let pose = segment_pose(&m, &s);
-        let mut inputs = sensors.read(now_us, ts, &p, &s, &pose);
+        let mut inputs = scene.sense(k);
+        let (m, p, s) = (scene.m, scene.p, scene.s);
         if let Some(inj) = injector.as_mut() {
             inj.apply(now_us, &mut inputs);
         }
@@ -204,6 +176,10 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
         }
         if let Some(b) = bus.as_mut() {
             inputs = b.deliver(g, now_us, &inputs, &p, &s);
+            // A start-up fault reaches the runtime with the drive's refusal.
+            if let Some(inj) = injector.as_mut().filter(|i| i.fault.at_start() && i.first_effect_us.is_none()) {
+                inj.first_effect_us = b.leg.drive.faulted().then_some(now_us);
+            }
         }
         if setup.experiment == Experiment::Free {
             // A controller with fewer modes (the single-mode ablation) uses its last.
@@ -216,7 +192,7 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
         };
         // Over the bus the drive applies what its RPDO carried (1 rpm steps).
         let command = match bus.as_mut() {
-            Some(b) => b.command(g, now_us, command as f32),
+            Some(b) => b.command(now_us, command as f32),
             None => command,
         };
         let stopped = matches!(out.supervisor.state, SupervisorState::SafeStop | SupervisorState::Fault);
@@ -269,24 +245,11 @@ pub fn run(world: &Gains, g: &Gains, setup: &Setup, actuation: Actuation) -> Run
             });
         }
         let jerk = injector.as_ref().filter(|i| i.active(now_us)).map_or(0.0, |i| i.fault.intent_offset());
-        let phi_eq = human::equilibrium_for(&p, m.knee[0], m.knee[1], m.knee[2]) + jerk;
-        let u = Input { omega_cmd: command, phi_eq, dphi_eq: m.knee[1] };
-        s = p.step(&drive, &s, &u, ts, 5);
-        if !s.phi_r.is_finite() || s.phi_r.abs() > 1e3 {
+        if !scene.act(command, jerk) {
             stop.get_or_insert(Stop { t, reason: "the simulated plant diverged".into() });
             break;
         }
     }
     let traffic = bus.map(|b| b.traffic);
-    Run { subject, metrics, samples, stop, fault: outcome, traffic }
-}
-
-/// Segment angles of the synthesised IMUs: the thigh follows the hip curve,
-/// the shank the true knee φ_h, the foot the ankle curve.
-fn segment_pose(m: &MotionSample, s: &State) -> SegmentPose {
-    let thigh = -m.hip[0];
-    let shank = thigh + s.phi_h;
-    let foot = shank - m.ankle[0];
-    let (dthigh, dshank) = (-m.hip[1], -m.hip[1] + s.dphi_h);
-    SegmentPose { angle: [thigh, shank, foot], rate: [dthigh, dshank, dshank - m.ankle[1]] }
+    Run { subject: scene.subject, metrics, samples, stop, fault: outcome, traffic }
 }

@@ -25,6 +25,12 @@ pub enum Fault {
     Emergency,
     /// Over the bus: the EPOS stops sending heartbeats.
     HeartbeatLoss,
+    /// Over the bus: the runtime's CAN controller goes bus-off (nothing gets
+    /// through either way; the controller reports it).
+    BusOff,
+    /// At start: the drive refuses the artifact's mode of operation (an
+    /// artifact made for another drive or firmware).
+    DriveRefusesMode,
 }
 
 impl Fault {
@@ -43,13 +49,18 @@ impl Fault {
         for s in [Source::ShankImu, Source::ForceTorque, Source::Drive] {
             v.push(Fault::Spike(s));
         }
-        v.extend([Fault::DriveFault, Fault::GaitStops, Fault::Jerk, Fault::Emergency, Fault::HeartbeatLoss]);
+        v.extend([Fault::DriveFault, Fault::GaitStops, Fault::Jerk, Fault::Emergency, Fault::HeartbeatLoss, Fault::BusOff, Fault::DriveRefusesMode]);
         v
     }
 
     /// Faults that only exist on the CAN bus (the run goes over it).
     pub fn needs_bus(&self) -> bool {
-        matches!(self, Fault::Emergency | Fault::HeartbeatLoss)
+        matches!(self, Fault::Emergency | Fault::HeartbeatLoss | Fault::BusOff | Fault::DriveRefusesMode)
+    }
+
+    /// Faults that exist only at start-up: injected at t = 0.
+    pub fn at_start(&self) -> bool {
+        *self == Fault::DriveRefusesMode
     }
 
     pub fn name(&self) -> String {
@@ -63,6 +74,8 @@ impl Fault {
             Fault::Jerk => "wearer jerks 0.5 rad".into(),
             Fault::Emergency => "EPOS EMCY (bus)".into(),
             Fault::HeartbeatLoss => "EPOS heartbeat lost (bus)".into(),
+            Fault::BusOff => "bus-off (bus)".into(),
+            Fault::DriveRefusesMode => "drive refuses mode (start)".into(),
         }
     }
 
@@ -108,7 +121,8 @@ impl Injector {
         // A fault reaches the runtime when a sample it sent differs (or
         // vanished); the wearer's jerk and a frozen first value count at once.
         let changed = before != *inputs
-            || matches!(self.fault, Fault::Jerk | Fault::Frozen(_) | Fault::Dropout(_) | Fault::Emergency | Fault::HeartbeatLoss);
+            || matches!(self.fault, Fault::Jerk | Fault::Frozen(_) | Fault::Dropout(_))
+            || (self.fault.needs_bus() && !self.fault.at_start());
         if changed && self.first_effect_us.is_none() {
             let has_sample = match self.fault {
                 Fault::Frozen(s) | Fault::Dropout(s) if (s as usize) < IMUS => before.imu[s as usize].is_some(),
@@ -182,7 +196,7 @@ impl Injector {
                 }
             }
             // Acted out by the bus loop (see `BusLoop::inject`).
-            Fault::Jerk | Fault::Emergency | Fault::HeartbeatLoss => {}
+            Fault::Jerk | Fault::Emergency | Fault::HeartbeatLoss | Fault::BusOff | Fault::DriveRefusesMode => {}
         }
     }
 }

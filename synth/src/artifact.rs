@@ -2,7 +2,7 @@
 //! comparing two artifacts field by field.
 
 use crate::design::Design;
-use crate::params::{DriveModeSetting, GaitVariantSetting, MethodSetting, Subject, Variant};
+use crate::params::{GaitVariantSetting, MethodSetting, Subject, Variant};
 use exo_runtime::artifact::{self as rt, Gains, MAX_ARTIFACT_LEN, MAX_MODES};
 use std::fmt::Write as _;
 
@@ -129,17 +129,7 @@ pub fn gains(d: &Design) -> Gains {
             stale_after_s: l.stale_after_s as f32,
             max_identical_samples: l.max_identical_samples,
         },
-        can: rt::CanConfig {
-            bitrate: c.bitrate,
-            epos_node_id: c.epos_node_id,
-            drive_mode: match c.drive_mode {
-                DriveModeSetting::EposVelocity => rt::DriveMode::EposVelocity,
-                DriveModeSetting::ProfileVelocity => rt::DriveMode::ProfileVelocity,
-            },
-            ft_cob_id: c.ft_cob_id,
-            imu_cob_ids: [c.imu_cob_ids[0], c.imu_cob_ids[1], c.imu_cob_ids[2]],
-            heartbeat_timeout_ms: c.heartbeat_timeout_ms,
-        },
+        can: c.to_runtime(),
         pid: rt::PidConfig { kp: s.baseline.pid.kp as f32, ki: s.baseline.pid.ki as f32, kd: s.baseline.pid.kd as f32 },
         certificate: rt::Certificate {
             mu: quantise(d.mu.as_f64(), 4, false),

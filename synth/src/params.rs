@@ -331,12 +331,41 @@ pub struct Limits {
 pub struct Can {
     pub bitrate: u32,
     pub epos_node_id: u8,
+    /// The runtime's own node id: the drive consumes its heartbeat and stops
+    /// by itself when it is missing for `heartbeat_timeout_ms`.
+    pub master_node_id: u8,
     /// `epos_velocity` (mode −2, 0x206B) or `profile_velocity` (mode 3, 0x60FF).
     pub drive_mode: DriveModeSetting,
     pub ft_cob_id: u16,
     /// Thigh, shank, foot.
     pub imu_cob_ids: Vec<u16>,
+    /// The link (joint) encoder frame.
+    pub link_cob_id: u16,
+    /// Motor encoder counts per motor revolution (position actual 0x6064).
+    pub motor_counts_per_rev: u32,
+    /// Heartbeats older than this are a fault, the drive's at the runtime and the runtime's at the drive.
     pub heartbeat_timeout_ms: u16,
+}
+
+impl Can {
+    /// The artifact's form (missing IMU ids are 0; validation refuses them first).
+    pub fn to_runtime(&self) -> exo_runtime::artifact::CanConfig {
+        let imu = |i: usize| self.imu_cob_ids.get(i).copied().unwrap_or(0);
+        exo_runtime::artifact::CanConfig {
+            bitrate: self.bitrate,
+            epos_node_id: self.epos_node_id,
+            master_node_id: self.master_node_id,
+            drive_mode: match self.drive_mode {
+                DriveModeSetting::EposVelocity => exo_runtime::artifact::DriveMode::EposVelocity,
+                DriveModeSetting::ProfileVelocity => exo_runtime::artifact::DriveMode::ProfileVelocity,
+            },
+            ft_cob_id: self.ft_cob_id,
+            imu_cob_ids: [imu(0), imu(1), imu(2)],
+            link_cob_id: self.link_cob_id,
+            motor_counts_per_rev: self.motor_counts_per_rev,
+            heartbeat_timeout_ms: self.heartbeat_timeout_ms,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -649,6 +678,21 @@ impl Subject {
         v.rule("can.imu_cob_ids", c.imu_cob_ids.len() == 3, "must list three ids (thigh, shank, foot)");
         for (i, &id) in c.imu_cob_ids.iter().enumerate() {
             v.rule(&format!("can.imu_cob_ids[{i}]"), id <= 0x7FF, "11-bit identifiers only (≤ 0x7FF)");
+        }
+        v.rule(
+            "can.master_node_id",
+            (1..=127).contains(&c.master_node_id) && c.master_node_id != c.epos_node_id,
+            "CANopen node ids are 1..=127 and differ from can.epos_node_id",
+        );
+        v.rule("can.motor_counts_per_rev", c.motor_counts_per_rev > 0, "must be positive");
+        if c.imu_cob_ids.len() == 3 {
+            if let Some((field, id)) = c.to_runtime().conflict() {
+                v.rule(
+                    field,
+                    false,
+                    &format!("identifier {id:#05x} is out of range, NMT/SYNC, or used twice (sensor frames, the IMUs' gyro id + 0x10, F/T id + 1, the drive's COB-IDs 0x080/0x180/0x200/0x280/0x700 + node id)"),
+                );
+            }
         }
         v.rule("can.heartbeat_timeout_ms", c.heartbeat_timeout_ms > 0, "must be positive");
         let p = &self.baseline.pid;

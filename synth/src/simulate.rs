@@ -546,7 +546,7 @@ pub fn fault_campaign(gains: &Gains, setup: &Setup, seeds: usize, progress: &(dy
         .map(|&(f, s)| {
             let seed = setup.seed + s;
             let mut r = exo_sim::rng::Rng::new(seed ^ 0xFA17);
-            let at = 5.0 + 20.0 * r.uniform();
+            let at = if faults[f].at_start() { 0.0 } else { 5.0 + 20.0 * r.uniform() };
             let run_setup = Setup { seed, seconds: 30.0, record: false, fault: Some((faults[f], at)), ..*setup };
             let run = experiment::run(gains, gains, &run_setup, Actuation::Runtime(ControllerKind::Markovian));
             progress();
@@ -586,7 +586,7 @@ pub fn fault_campaign(gains: &Gains, setup: &Setup, seeds: usize, progress: &(dy
 pub fn render_faults(rows: &[FaultRow], seeds: usize) -> String {
     use std::fmt::Write;
     let mut out = String::new();
-    let _ = writeln!(out, "Fault campaign: each fault injected at a random time (5–25 s) into {seeds} simulated gait runs of 30 s (Markovian controller, T_s = 5 ms)");
+    let _ = writeln!(out, "Fault campaign: each fault injected at a random time (5–25 s; start-up faults at 0 s) into {seeds} simulated gait runs of 30 s (Markovian controller, T_s = 5 ms)");
     let _ = writeln!(out, "{:24} {:>9} {:>13} {:>9}  {:>20}  reasons", "fault", "detected", "ticks median", "worst", "max |cmd| after");
     let mut all_ok = true;
     for r in rows {
@@ -608,7 +608,7 @@ pub fn render_faults(rows: &[FaultRow], seeds: usize) -> String {
     }
     let _ = writeln!(
         out,
-        "\nTicks count from the first tick whose inputs the fault changed; 0: the safe command leaves in that tick. Dropouts wait for limits.stale_after_s, frozen sensors for limits.max_identical_samples, a stopped gait for gait.stuck_timeout_s, a lost heartbeat for can.heartbeat_timeout_ms."
+        "\nTicks count from the first tick whose inputs the fault changed; 0: the safe command leaves in that tick. Dropouts wait for limits.stale_after_s, frozen sensors for limits.max_identical_samples, a stopped gait for gait.stuck_timeout_s, a lost heartbeat for can.heartbeat_timeout_ms. Bus-off: the runtime is safe in the tick its controller reports it, but no quick stop reaches the drive, which holds its last setpoint (the max |cmd| shown) until its own watch of the runtime's heartbeat (0x1016, can.heartbeat_timeout_ms) stops it. A drive refusing the artifact's mode at start: counted from its SDO abort; it is never enabled."
     );
     let _ = writeln!(
         out,

@@ -1,0 +1,92 @@
+//! One leg's bus, the runtime's side: every received frame goes in
+//! ([`LegBus::receive`]); once per tick the samples that arrived come out as
+//! [`LegInputs`] ([`LegBus::take_inputs`]) and the tick's command goes out as
+//! frames ([`LegBus::transmit`]). The same code runs over the simulated bus of
+//! `exo-sim` and over SocketCAN in `exo-run`.
+
+use crate::artifact::{CanConfig, Gains};
+use crate::canopen::{rad_s_of_rpm, RawFrame};
+use crate::drive::{Drive, FRAMES_PER_TICK};
+use crate::sensors::{decode_link, decode_triple, ImuAssembler, TORQUE_SCALE};
+use crate::tick::{DriveSample, ForceTorqueSample, ImuSample, LegInputs, IMUS};
+use heapless::Vec;
+
+/// The runtime's side of one leg's bus.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegBus {
+    pub drive: Drive,
+    can: CanConfig,
+    max_motor_rad_s: f32,
+    imus: [ImuAssembler; IMUS],
+    /// What arrived since the last [`LegBus::take_inputs`].
+    pending: LegInputs,
+    /// The newest link encoder sample (angle, velocity), until it is used.
+    link: Option<(f32, f32)>,
+    drive_sample_seen_us: Option<u64>,
+}
+
+impl LegBus {
+    pub fn new(g: &Gains) -> Self {
+        Self {
+            drive: Drive::new(&g.can, g.limits.max_motor_velocity_rad_s),
+            can: g.can,
+            max_motor_rad_s: g.limits.max_motor_velocity_rad_s,
+            imus: [ImuAssembler::default(); IMUS],
+            pending: LegInputs::default(),
+            link: None,
+            drive_sample_seen_us: None,
+        }
+    }
+
+    /// Take one received frame.
+    pub fn receive(&mut self, now_us: u64, f: &RawFrame) {
+        self.drive.receive(now_us, f);
+        for (i, asm) in self.imus.iter_mut().enumerate() {
+            if let Some((gyro, acc)) = asm.receive(f, self.can.imu_cob_ids[i]) {
+                self.pending.imu[i] = Some(ImuSample { t_us: now_us, gyro, acc });
+            }
+        }
+        // The knee axis is the F/T sensor's y: τ_i is Ty of the torque frame.
+        if let Some(([_, ty, _], _)) = decode_triple(f, self.can.ft_cob_id.wrapping_add(1), TORQUE_SCALE) {
+            self.pending.force_torque = Some(ForceTorqueSample { t_us: now_us, tau_i: ty });
+        }
+        if let Some((angle, velocity, _)) = decode_link(f, self.can.link_cob_id) {
+            self.link = Some((angle, velocity));
+        }
+    }
+
+    /// The CAN controller went bus-off: the drive is unreachable.
+    pub fn bus_off(&mut self) {
+        self.drive.bus_off();
+    }
+
+    /// The samples that arrived since the last call, stamped `now_us`. A
+    /// drive sample needs a new TPDO1 and a new link encoder frame (the
+    /// spring torque needs both ends), or carries the drive's fault.
+    pub fn take_inputs(&mut self, now_us: u64) -> LegInputs {
+        let mut out = core::mem::take(&mut self.pending);
+        let fresh = self.drive.sample_us.is_some() && self.drive.sample_us != self.drive_sample_seen_us;
+        let faulted = self.drive.faulted();
+        if (fresh && self.link.is_some()) || faulted {
+            self.drive_sample_seen_us = self.drive.sample_us;
+            let (counts, rpm) = self.drive.actual();
+            let (link_angle, link_velocity) = self.link.take().unwrap_or_default();
+            let rad_per_count = 2.0 * core::f64::consts::PI / self.can.motor_counts_per_rev as f64;
+            out.drive = Some(DriveSample {
+                t_us: now_us,
+                motor_position: (counts as f64 * rad_per_count) as f32,
+                motor_velocity: rad_s_of_rpm(rpm),
+                link_angle,
+                link_velocity,
+                fault: faulted,
+            });
+        }
+        out
+    }
+
+    /// This tick's frames for `command` [rad/s at the motor]; `enable` false
+    /// holds the drive disabled (or quick-stops it).
+    pub fn transmit(&mut self, now_us: u64, command: f32, enable: bool, out: &mut Vec<RawFrame, FRAMES_PER_TICK>) {
+        self.drive.tick(now_us, command, self.max_motor_rad_s, enable, out);
+    }
+}

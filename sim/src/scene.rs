@@ -1,0 +1,95 @@
+//! The simulated person and robot, tick by tick: [`Scene::sense`] reads the
+//! sensors at the start of a tick, [`Scene::act`] integrates the plant over
+//! it with the drive's command (RK4 at 1 kHz). The experiments run it
+//! against the runtime in-process; `exo-nodes` runs it in real time behind
+//! simulated CAN nodes.
+
+use crate::experiment::{Experiment, Setup};
+use crate::human;
+use crate::motion::{Free, Gait, Motion, MotionSample, GAIT_PERIOD_S};
+use crate::plant::{Drive, Input, Physics, State};
+use crate::rng::Rng;
+use crate::sensors::{Geometry, SegmentPose, Sensors};
+use crate::world::Subject;
+use exo_runtime::artifact::Gains;
+use exo_runtime::tick::LegInputs;
+
+pub struct Scene {
+    pub subject: Subject,
+    motion: Motion,
+    sensors: Sensors,
+    drive: Drive,
+    ts: f64,
+    /// The wearer's K_h, B_h, following the true mode's with a lag.
+    impedance: (f64, f64),
+    follow: f64,
+    /// This tick's motion sample, physics and state.
+    pub m: MotionSample,
+    pub p: Physics,
+    pub s: State,
+}
+
+impl Scene {
+    /// The subject drawn from `world`'s nominal values with `setup.mismatch`
+    /// (seeded: the same person for every controller with the same seed),
+    /// at rest on the first posture of the motion; sensors sampled at `g`'s IMU rate.
+    pub fn new(world: &Gains, g: &Gains, setup: &Setup) -> Self {
+        let mut rng = Rng::new(setup.seed);
+        let subject = Subject::nominal(world).drawn(&setup.mismatch, &mut rng.fork());
+        let mut motion = match setup.experiment {
+            Experiment::Gait => Motion::Gait(Gait::new(rng.fork(), GAIT_PERIOD_S, setup.stride_variability)),
+            Experiment::Free => {
+                let modes = world.modes.len();
+                let chain = world.chain.iter().take(modes).map(|row| row[..modes].iter().map(|&p| p as f64).collect()).collect();
+                Motion::Free(Free::new(rng.fork(), 1.57, chain))
+            }
+        };
+        let sensors = Sensors::new(setup.sensors, Geometry::default(), g.estimator.imu_rate_hz as f64, rng.fork());
+        let drive = subject.drive(setup.drive);
+        let ts = g.ts_s as f64;
+        let m = motion.sample(0.0);
+        let phi0 = m.knee[0];
+        let s = State { phi_w: phi0, phi_r: phi0, phi_h: phi0, ..State::default() };
+        let impedance = subject.modes[m.mode.min(subject.modes.len() - 1)];
+        let follow = if setup.impedance_time_constant_s > 0.0 { 1.0 - (-ts / setup.impedance_time_constant_s).exp() } else { 1.0 };
+        let p = subject.plant;
+        Self { subject, motion, sensors, drive, ts, impedance, follow, m, p, s }
+    }
+
+    /// Start tick `k`: the wearer's motion and impedance at its time, and what the sensors read.
+    pub fn sense(&mut self, k: usize) -> LegInputs {
+        let t = k as f64 * self.ts;
+        if k > 0 {
+            self.m = self.motion.sample(t);
+        }
+        let modes = &self.subject.modes;
+        let target = modes[self.m.mode.min(modes.len() - 1)];
+        self.impedance.0 += self.follow * (target.0 - self.impedance.0);
+        self.impedance.1 += self.follow * (target.1 - self.impedance.1);
+        self.p = Physics { k_h: self.impedance.0, b_h: self.impedance.1, ..self.subject.plant };
+        let now_us = (t * 1e6).round() as u64;
+        let pose = segment_pose(&self.m, &self.s);
+        self.sensors.read(now_us, self.ts, &self.p, &self.s, &pose)
+    }
+
+    /// End the tick: integrate the plant with the motor command [rad/s] and
+    /// the wearer's intended angle offset by `intent_offset` [rad]. False
+    /// when the plant diverged.
+    pub fn act(&mut self, command: f64, intent_offset: f64) -> bool {
+        let m = &self.m;
+        let phi_eq = human::equilibrium_for(&self.p, m.knee[0], m.knee[1], m.knee[2]) + intent_offset;
+        let u = Input { omega_cmd: command, phi_eq, dphi_eq: m.knee[1] };
+        self.s = self.p.step(&self.drive, &self.s, &u, self.ts, 5);
+        self.s.phi_r.is_finite() && self.s.phi_r.abs() <= 1e3
+    }
+}
+
+/// Segment angles of the synthesised IMUs: the thigh follows the hip curve,
+/// the shank the true knee φ_h, the foot the ankle curve.
+fn segment_pose(m: &MotionSample, s: &State) -> SegmentPose {
+    let thigh = -m.hip[0];
+    let shank = thigh + s.phi_h;
+    let foot = shank - m.ankle[0];
+    let (dthigh, dshank) = (-m.hip[1], -m.hip[1] + s.dphi_h);
+    SegmentPose { angle: [thigh, shank, foot], rate: [dthigh, dshank, dshank - m.ankle[1]] }
+}
