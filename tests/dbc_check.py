@@ -23,6 +23,11 @@ torque = db.get_message_by_name("FT_TORQUE")
 decoded = torque.decode(bytes([0xFF, 0x7F, 0x00, 0x00, 0x00, 0x80, 0x00]))
 assert abs(decoded["Tx"] - 65.534) < 1e-9 and abs(decoded["Tz"] + 65.536) < 1e-9, decoded
 
+# runtime/src/sensors.rs: encode_link(0x022, -0.5, 1.5, 9).
+link = db.get_message_by_name("LINK_ENCODER")
+encoded = link.encode({"Angle": -0.5, "Velocity": 1.5, "Sequence": 9})
+assert encoded == bytes([0xE0, 0x5E, 0xF8, 0xFF, 0xDC, 0x05, 0x09]), encoded.hex()
+
 acc = db.get_message_by_name("IMU_SHANK_ACC")
 assert acc.frame_id == gyro.frame_id + 0x10
 assert db.get_message_by_name("FT_FORCE").frame_id == 0x020 and torque.frame_id == 0x021

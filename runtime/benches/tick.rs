@@ -1,4 +1,5 @@
-//! The 5 ms tick: one leg, both legs, and each stage.
+//! The 5 ms tick: one leg, both legs, each stage, and one leg's bus
+//! (a tick's frames decoded into inputs, the command encoded into frames).
 //! `cargo bench -p exo-runtime --bench tick`
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -121,6 +122,64 @@ fn ticks(c: &mut Criterion) {
             black_box(sup.step(&g.limits, black_box(&inp), 3.0))
         })
     });
+
+    // One running leg's bus: a tick's 9 received frames (gyro + acc of three
+    // IMUs, F/T torque, link encoder, TPDO1, TPDO2) in, the inputs out, the
+    // heartbeat/SYNC/RPDO out.
+    use exo_runtime::bus::LegBus;
+    use exo_runtime::canopen::RawFrame;
+    use exo_runtime::sensors::{encode_link, encode_triple, ACC_SCALE, GYRO_SCALE, TORQUE_SCALE};
+    let mut bus = LegBus::new(&g);
+    let node = g.can.epos_node_id as u16;
+    let tick_frames = |k: u64| -> Vec<RawFrame> {
+        let seq = k as u8;
+        let mut v = Vec::new();
+        for &id in &g.can.imu_cob_ids {
+            v.push(encode_triple(id, [0.1, 2.0, 0.05], GYRO_SCALE, seq));
+            v.push(encode_triple(id + 0x10, [1.0, 0.3, 9.81], ACC_SCALE, seq));
+        }
+        v.push(encode_triple(g.can.ft_cob_id + 1, [0.0, 0.4, 0.0], TORQUE_SCALE, seq));
+        v.push(encode_link(g.can.link_cob_id, 0.3, 0.1, seq));
+        v.push(RawFrame::new(0x180 + node, &[0x37, 0x02, 0x10, 0x27, 0, 0]).unwrap());
+        v.push(RawFrame::new(0x280 + node, &(k as i32).to_le_bytes()).unwrap());
+        v
+    };
+    let frames: Vec<Vec<RawFrame>> = (0..100).map(tick_frames).collect();
+    let mut out = heapless::Vec::new();
+    // Walk the drive to running: boot-up, an answer to every start-up SDO, operation enabled.
+    bus.transmit(0, 0.0, true, &mut out);
+    bus.receive(1, &RawFrame::new(0x700 + node, &[0]).unwrap());
+    let mut k = 1u64;
+    while bus.drive.link() != exo_runtime::drive::Link::Running {
+        k += 1;
+        bus.transmit(k * 5000, 0.0, true, &mut out);
+        for f in out.iter().filter(|f| f.id == 0x600 + node) {
+            let value: u32 = if f.data[1..3] == [0x00, 0x10] { 0x0002_0192 } else { 0xFE };
+            let reply = if f.data[0] == 0x40 { 0x43 } else { 0x60 };
+            let v = value.to_le_bytes();
+            bus.receive(k * 5000, &RawFrame::new(0x580 + node, &[reply, f.data[1], f.data[2], f.data[3], v[0], v[1], v[2], v[3]]).unwrap());
+        }
+        bus.receive(k * 5000, &RawFrame::new(0x180 + node, &[0x37, 0x02, 0, 0, 0, 0]).unwrap());
+        bus.receive(k * 5000, &RawFrame::new(0x700 + node, &[0x05]).unwrap());
+        assert!(k < 100, "the drive did not start: {:?}", bus.drive.link());
+    }
+    c.bench_function("bus: one leg's frames in and out", |b| {
+        b.iter(|| {
+            k += 1;
+            let now = k * 5000;
+            // The drive's heartbeat every 5th tick, as it would come.
+            if k % 5 == 0 {
+                bus.receive(now, &RawFrame::new(0x700 + node, &[0x05]).unwrap());
+            }
+            for f in &frames[(k % 100) as usize] {
+                bus.receive(now, black_box(f));
+            }
+            let inputs = bus.take_inputs(now);
+            bus.transmit(now, 12.0, true, &mut out);
+            black_box((inputs, out.len()))
+        })
+    });
+    println!("state size: LegBus {} bytes", size_of::<LegBus>());
 }
 
 criterion_group!(benches, ticks);

@@ -277,10 +277,21 @@ pub fn heartbeat_frame(node: u8) -> RawFrame {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SdoReply {
     /// Download confirmed.
-    Done { index: u16, subindex: u8 },
+    Done {
+        index: u16,
+        subindex: u8,
+    },
     /// Expedited upload: the value, zero-extended to 32 bits.
-    Value { index: u16, subindex: u8, value: u32 },
-    Abort { index: u16, subindex: u8, code: u32 },
+    Value {
+        index: u16,
+        subindex: u8,
+        value: u32,
+    },
+    Abort {
+        index: u16,
+        subindex: u8,
+        code: u32,
+    },
 }
 
 /// Decode an SDO reply from `node`.

@@ -110,10 +110,20 @@ pub enum DriveFault {
     Emergency(u16),
     StateFault,
     HeartbeatLost,
-    SdoAbort { index: u16, sub: u8, code: u32 },
-    SdoTimeout { index: u16, sub: u8 },
+    SdoAbort {
+        index: u16,
+        sub: u8,
+        code: u32,
+    },
+    SdoTimeout {
+        index: u16,
+        sub: u8,
+    },
     /// A start-up read returned another value: (index, value read).
-    Unexpected { index: u16, value: u32 },
+    Unexpected {
+        index: u16,
+        value: u32,
+    },
     NoBootUp,
     EnableTimeout,
     /// The controller left the bus (error counter above 255): nothing gets through.
@@ -132,7 +142,9 @@ impl fmt::Display for DriveFault {
                 write!(f, "SDO {index:#06x}:{sub} aborted with {code:#010x} ({})", canopen::abort_name(code))
             }
             Self::SdoTimeout { index, sub } => write!(f, "SDO {index:#06x}:{sub} not answered within {} ms", SDO_TIMEOUT_US / 1000),
-            Self::Unexpected { index, value } => write!(f, "object {index:#06x} reads {value:#x}, not what this runtime needs (a CiA 402 drive in the artifact's mode)"),
+            Self::Unexpected { index, value } => {
+                write!(f, "object {index:#06x} reads {value:#x}, not what this runtime needs (a CiA 402 drive in the artifact's mode)")
+            }
             Self::NoBootUp => write!(f, "no boot-up or heartbeat from the node within {} s of the NMT reset", BOOT_TIMEOUT_US / 1_000_000),
             Self::EnableTimeout => write!(f, "the drive did not reach operation enabled within {} s", ENABLE_TIMEOUT_US / 1_000_000),
             Self::BusOff => write!(f, "the CAN controller is bus-off"),

@@ -6,9 +6,15 @@
 //! the controller reads it through [`artifact::decode`]. Every 5 ms,
 //! [`tick::step`] runs the IMU [`estimator`] (Algorithm 1), the [`gait`]
 //! detector (Algorithm 2), the cascade [`control`] and the [`supervisor`].
-//! [`canopen`] holds the bus protocol (CiA 301/402 frames, the drive's state machine).
+//! [`canopen`] holds the bus protocol (CiA 301/402 frames), [`drive`] the
+//! EPOS's start-up and state machine, [`bus`] one leg's frames in and out.
+//! With feature `std`, [`host`] is the shell `exo-run` drives (ports, logs,
+//! loop timing); with `socketcan`, `exo-run` itself.
 #![cfg_attr(not(feature = "std"), no_std)]
-#![forbid(unsafe_code)]
+// The core has no unsafe code; only the Linux shell (`host::linux`, three
+// libc calls) opts in.
+#![cfg_attr(not(feature = "socketcan"), forbid(unsafe_code))]
+#![cfg_attr(feature = "socketcan", deny(unsafe_code))]
 // `!(x > 0.0)` is deliberate: it is true for NaN, so a NaN fails the check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 // Small fixed-size vector code indexes several arrays with one loop variable.
@@ -21,6 +27,8 @@ pub mod control;
 pub mod drive;
 pub mod estimator;
 pub mod gait;
+#[cfg(feature = "std")]
+pub mod host;
 pub mod sensors;
 pub mod supervisor;
 pub mod tick;

@@ -96,7 +96,14 @@ pub struct BusLoop {
 
 impl BusLoop {
     pub fn new(g: &Gains) -> Self {
-        Self { nodes: WorldNodes::new(g), leg: LegBus::new(g), in_flight: Vec::new(), traffic: Traffic::default(), injected: false, bus_off: false }
+        Self {
+            nodes: WorldNodes::new(g),
+            leg: LegBus::new(g),
+            in_flight: Vec::new(),
+            traffic: Traffic::default(),
+            injected: false,
+            bus_off: false,
+        }
     }
 
     /// Carry this tick's sensor readings (`direct`) and the drive's TPDOs

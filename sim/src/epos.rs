@@ -272,7 +272,13 @@ impl EposNode {
                 0x01 => self.operational = true,
                 0x02 | 0x80 => self.operational = false,
                 0x81 => {
-                    *self = Self { mute: self.mute, answer_sdo: self.answer_sdo, device_type: self.device_type, modes: self.modes, ..Self::new(self.node) }
+                    *self = Self {
+                        mute: self.mute,
+                        answer_sdo: self.answer_sdo,
+                        device_type: self.device_type,
+                        modes: self.modes,
+                        ..Self::new(self.node)
+                    }
                 }
                 0x82 => self.reset_communication(),
                 _ => {}
@@ -389,8 +395,14 @@ mod tests {
         assert_eq!(epos.object(0x1016, 1), Some(0x007F_0064), "consumes node 0x7F's heartbeat, 100 ms");
         assert_eq!(epos.object(0x607F, 0), Some(5730), "600 rad/s = 5730 rpm");
         // The PDO mapping the runtime wrote, as the drive holds it.
-        assert_eq!((epos.object(0x1600, 0), epos.object(0x1600, 1), epos.object(0x1600, 2)), (Some(2), Some(0x6040_0010), Some(0x206B_0020)));
-        assert_eq!((epos.object(0x1A00, 1), epos.object(0x1A00, 2), epos.object(0x1A01, 1)), (Some(0x6041_0010), Some(0x6064_0020), Some(0x606C_0020)));
+        assert_eq!(
+            (epos.object(0x1600, 0), epos.object(0x1600, 1), epos.object(0x1600, 2)),
+            (Some(2), Some(0x6040_0010), Some(0x206B_0020))
+        );
+        assert_eq!(
+            (epos.object(0x1A00, 1), epos.object(0x1A00, 2), epos.object(0x1A01, 1)),
+            (Some(0x6041_0010), Some(0x6064_0020), Some(0x606C_0020))
+        );
         assert_eq!(epos.object(0x1400, 1), Some(0x201), "RPDO1 enabled at 0x200 + node");
         assert!(epos.operational, "NMT start");
         assert_eq!(epos.state, DriveState::OperationEnabled);
@@ -435,11 +447,18 @@ mod tests {
         assert_eq!((epos.state, epos.setpoint_rpm), (DriveState::SwitchOnDisabled, 0));
 
         let (mut drive, mut epos) = started(DriveMode::EposVelocity, 50.0);
-        run(T0..T0 + 20, &mut drive, &mut epos, 50.0, |k, e, bus| {
-            if k == T0 + 10 {
-                e.fail(0x2310, bus);
-            }
-        }, all);
+        run(
+            T0..T0 + 20,
+            &mut drive,
+            &mut epos,
+            50.0,
+            |k, e, bus| {
+                if k == T0 + 10 {
+                    e.fail(0x2310, bus);
+                }
+            },
+            all,
+        );
         assert_eq!(drive.link(), Link::Faulted(DriveFault::Emergency(0x2310)), "over current");
         assert_eq!(drive.fault().unwrap().to_string(), "EMCY 0x2310 (over current)");
         assert_eq!(epos.setpoint_rpm, 0, "a faulted drive gets no setpoint");
@@ -451,9 +470,16 @@ mod tests {
         assert_ne!(epos.setpoint_rpm, 0);
         // From tick 40 nothing the runtime sends arrives (crashed, cable off).
         let mut emcy = None;
-        run(T0..T0 + 30, &mut drive, &mut epos, 50.0, |_, _, bus| {
-            emcy = emcy.or(bus.iter().find(|f| f.id == 0x081).copied());
-        }, |_| false);
+        run(
+            T0..T0 + 30,
+            &mut drive,
+            &mut epos,
+            50.0,
+            |_, _, bus| {
+                emcy = emcy.or(bus.iter().find(|f| f.id == 0x081).copied());
+            },
+            |_| false,
+        );
         assert_eq!(epos.state, DriveState::Fault);
         assert_eq!(epos.setpoint_rpm, 0);
         assert_eq!(emcy.map(|f| u16::from_le_bytes([f.data[0], f.data[1]])), Some(EMCY_HEARTBEAT));
@@ -513,11 +539,18 @@ mod tests {
         // A fault that does not reset: enabling gives up after 1 s.
         let mut drive = Drive::new(&can(1, DriveMode::EposVelocity), 600.0);
         let mut epos = EposNode::new(1);
-        run(0..300, &mut drive, &mut epos, 0.0, |k, e, _| {
-            if k > STARTUP_STEPS as u64 + 2 {
-                e.state = DriveState::Fault;
-            }
-        }, all);
+        run(
+            0..300,
+            &mut drive,
+            &mut epos,
+            0.0,
+            |k, e, _| {
+                if k > STARTUP_STEPS as u64 + 2 {
+                    e.state = DriveState::Fault;
+                }
+            },
+            all,
+        );
         assert_eq!(drive.link(), Link::Faulted(DriveFault::EnableTimeout));
     }
 

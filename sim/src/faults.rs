@@ -49,7 +49,15 @@ impl Fault {
         for s in [Source::ShankImu, Source::ForceTorque, Source::Drive] {
             v.push(Fault::Spike(s));
         }
-        v.extend([Fault::DriveFault, Fault::GaitStops, Fault::Jerk, Fault::Emergency, Fault::HeartbeatLoss, Fault::BusOff, Fault::DriveRefusesMode]);
+        v.extend([
+            Fault::DriveFault,
+            Fault::GaitStops,
+            Fault::Jerk,
+            Fault::Emergency,
+            Fault::HeartbeatLoss,
+            Fault::BusOff,
+            Fault::DriveRefusesMode,
+        ]);
         v
     }
 

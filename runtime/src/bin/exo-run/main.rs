@@ -1,0 +1,209 @@
+//! exo-run: the runtime on a Linux controller over SocketCAN.
+//!
+//! Loads a gain artifact, opens one CAN interface per leg, configures and
+//! enables the EPOS drives (NMT, SDO, CiA 402), and runs the 5 ms tick on
+//! absolute deadlines until SIGINT/SIGTERM or `--seconds`; then quick stop,
+//! disable, NMT reset communication, exit. Prints the loop-jitter histogram
+//! and a `result` line a script can check.
+
+use clap::{Parser, ValueEnum};
+use exo_runtime::control::ControllerKind;
+use exo_runtime::host::jitter::Jitter;
+use exo_runtime::host::linux::{epoch_us, monotonic_ns, realtime, sleep_until_ns, SocketPort};
+use exo_runtime::host::logs::{Logs, TELEMETRY_HEADER};
+use exo_runtime::host::Session;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Controller {
+    /// The artifact's cascade: eq. (18) outer loop, robust Markovian inner loop.
+    Markovian,
+    /// The PID transparency baseline on τ_i ([baseline.pid] of the subject file).
+    Pid,
+}
+
+/// Run the transparency controller on the exoskeleton over SocketCAN.
+///
+/// Every 5 ms (the artifact's T_s): read the CAN frames (EPOS TPDOs, F/T,
+/// IMUs, link encoder), run estimator → gait phase → cascade → supervisor,
+/// send SYNC + RPDO. The drive is configured by SDO and enabled at start;
+/// SIGINT or SIGTERM quick-stops and disables it before exiting.
+///
+/// Bring the interface up first, e.g.
+/// `ip link set can0 up type can bitrate 1000000` (the artifact's can.bitrate).
+///
+/// Exit status: 0 clean run, 1 a drive fault or supervisor stop happened,
+/// 2 the artifact or an interface could not be used.
+#[derive(Debug, Parser)]
+#[command(name = "exo-run", version, verbatim_doc_comment)]
+struct Args {
+    /// Gain artifact made by `exo-synth build` (e.g. gains/paper.gains).
+    artifact: PathBuf,
+    /// CAN interface of a leg: once for one leg, twice for both (left, then right).
+    #[arg(long = "iface", default_value = "can0", num_args = 1, action = clap::ArgAction::Append)]
+    ifaces: Vec<String>,
+    /// Stop after this many seconds (default: run until SIGINT/SIGTERM).
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Write one CSV row per leg and tick here (columns: see --help-telemetry).
+    #[arg(long)]
+    telemetry: Option<PathBuf>,
+    /// Write every frame sent and received here in candump -L format.
+    #[arg(long)]
+    candump: Option<PathBuf>,
+    /// Configure and start the drives, run everything, but never enable them (zero setpoint).
+    #[arg(long)]
+    dry_run: bool,
+    /// Which controller runs.
+    #[arg(long, value_enum, default_value = "markovian")]
+    controller: Controller,
+    /// SCHED_FIFO priority of the loop (1–99).
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=99))]
+    priority: i32,
+    /// Do not ask for SCHED_FIFO and locked memory.
+    #[arg(long)]
+    no_realtime: bool,
+    /// Print the telemetry CSV columns and exit.
+    #[arg(long, exclusive = true)]
+    help_telemetry: bool,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if args.help_telemetry {
+        println!("{TELEMETRY_HEADER}");
+        return ExitCode::SUCCESS;
+    }
+    match run(&args) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("exo-run: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn open_log(path: &Option<PathBuf>, what: &str) -> Result<Option<Box<dyn Write>>, String> {
+    path.as_ref()
+        .map(|p| {
+            std::fs::File::create(p)
+                .map(|f| Box::new(BufWriter::new(f)) as Box<dyn Write>)
+                .map_err(|e| format!("cannot write the {what} {}: {e}", p.display()))
+        })
+        .transpose()
+}
+
+/// The session; true when it ended without a fault.
+fn run(args: &Args) -> Result<bool, String> {
+    if args.ifaces.len() > 2 {
+        return Err(format!("--iface given {} times: one per leg, at most two", args.ifaces.len()));
+    }
+    if let Some(s) = args.seconds {
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(format!("--seconds must be a positive number of seconds, not {s}"));
+        }
+    }
+    let bytes = std::fs::read(&args.artifact).map_err(|e| format!("cannot read the artifact {}: {e}", args.artifact.display()))?;
+    let gains = exo_runtime::decode(&bytes).map_err(|e| format!("{}: {e}", args.artifact.display()))?;
+    let period_ns = (gains.ts_s as f64 * 1e9).round() as u64;
+    let mut ports = args.ifaces.iter().map(|i| SocketPort::open(i)).collect::<Result<Vec<_>, _>>().map_err(|e| e.to_string())?;
+    let kind = match args.controller {
+        Controller::Markovian => ControllerKind::Markovian,
+        Controller::Pid => ControllerKind::Pid,
+    };
+    println!(
+        "exo-run: {} ({} modes, T_s {} ms), drive node {} in {:?}, legs on {}{}",
+        gains.subject,
+        gains.modes.len(),
+        gains.ts_s * 1e3,
+        gains.can.epos_node_id,
+        gains.can.drive_mode,
+        args.ifaces.join(", "),
+        if args.dry_run { " — dry run: the drives are never enabled" } else { "" }
+    );
+    if args.no_realtime {
+        println!("exo-run: real-time set-up skipped (--no-realtime)");
+    } else {
+        let rt = realtime(args.priority);
+        match &rt.memory_locked {
+            Ok(()) => println!("exo-run: memory locked (mlockall)"),
+            Err(e) => println!("exo-run: memory NOT locked ({e}); page faults may add latency"),
+        }
+        match &rt.fifo_priority {
+            Ok(p) => println!("exo-run: SCHED_FIFO priority {p}"),
+            Err(e) => println!("exo-run: SCHED_FIFO NOT set ({e}; needs CAP_SYS_NICE or root); running at normal priority"),
+        }
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| format!("cannot install the signal handler: {e}"))?;
+    }
+    let mut logs = Logs::new(open_log(&args.candump, "candump log")?, open_log(&args.telemetry, "telemetry")?, epoch_us())
+        .map_err(|e| e.to_string())?;
+    let mut session = Session::new(&gains, ports.len(), kind, args.dry_run);
+    let mut jitter = Jitter::default();
+    let start_ns = monotonic_ns();
+    let end_us = args.seconds.map(|s| (s * 1e6) as u64);
+    let mut k: u64 = 0;
+    let mut reported = vec![false; ports.len()];
+    loop {
+        let deadline = start_ns + k * period_ns;
+        sleep_until_ns(deadline);
+        let woke = monotonic_ns();
+        let late_us = woke.saturating_sub(deadline) / 1000;
+        let now_us = (woke - start_ns) / 1000;
+        session.tick(now_us, late_us, &mut ports, &mut logs).map_err(|e| format!("bus: {e}"))?;
+        for (i, fault) in session.stats.first_fault.iter().enumerate() {
+            if let (Some(f), false) = (fault, reported[i]) {
+                reported[i] = true;
+                println!("exo-run: leg {i} at {:.3} s: {f}", now_us as f64 * 1e-6);
+            }
+        }
+        if !session.stopping() {
+            if stop.load(Ordering::Relaxed) {
+                println!("exo-run: signal received at {:.3} s: quick stop, then disable", now_us as f64 * 1e-6);
+                session.begin_shutdown(now_us);
+            } else if end_us.is_some_and(|e| now_us >= e) {
+                session.begin_shutdown(now_us);
+            }
+        } else if session.shutdown_done(now_us) {
+            session.release(now_us, &mut ports, &mut logs).map_err(|e| format!("bus: {e}"))?;
+            break;
+        }
+        let work_us = (monotonic_ns() - woke) / 1000;
+        jitter.record(late_us, work_us, period_ns / 1000);
+        // Keep the absolute schedule; after an overrun skip the deadlines already past.
+        k = ((monotonic_ns() - start_ns) / period_ns + 1).max(k + 1);
+    }
+    logs.flush().map_err(|e| format!("cannot write the logs: {e}"))?;
+    println!("{jitter}");
+    let s = &session.stats;
+    let ticks = s.ticks.max(1) as f64;
+    let bits_per_tick = s.bits as f64 / ticks;
+    let load = bits_per_tick / (gains.ts_s as f64 * gains.can.bitrate as f64) * 100.0;
+    let enabled: Vec<String> = s.enabled_at_us.iter().map(|e| e.map_or("no".into(), |t| format!("{:.3}s", t as f64 * 1e-6))).collect();
+    let faults: Vec<String> = s.first_fault.iter().map(|f| f.clone().unwrap_or_else(|| "none".into())).collect();
+    println!(
+        "exo-run: result legs={} ticks={} enabled={} frames_per_tick={:.1} bits_per_tick={:.0} bus_load_pct={:.1} max_rpm={} limit_rpm={} over_limit={} send_errors={} late_p99_le_us={} late_max_us={} overruns={} faults={}",
+        ports.len(),
+        s.ticks,
+        enabled.join(","),
+        (s.frames_in + s.frames_out) as f64 / ticks,
+        bits_per_tick,
+        load,
+        s.max_sent_rpm,
+        s.limit_rpm,
+        s.over_limit,
+        s.send_errors,
+        jitter.quantile_bound_us(0.99),
+        jitter.max_late_us,
+        jitter.overruns,
+        faults.join(" | ").replace(' ', "_"),
+    );
+    Ok(s.first_fault.iter().all(Option::is_none))
+}

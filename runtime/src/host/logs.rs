@@ -1,0 +1,116 @@
+//! The session's logs: every frame in candump `-L` format (what `candump -L`
+//! writes and `canplayer`, python-can and cantools read:
+//! `(seconds.micros) iface ID#DATA`, id in 3 hex digits), and one telemetry
+//! CSV row per leg and tick with the columns of [`TELEMETRY_HEADER`].
+
+use crate::canopen::RawFrame;
+use crate::drive::{Drive, Link};
+use crate::supervisor::State;
+use crate::tick::LegOutputs;
+use std::boxed::Box;
+use std::io::{self, Write};
+
+/// Telemetry columns, in order (units in the names):
+/// `t_s` tick time since start; `late_us` how late the loop woke;
+/// `leg` 0 left, 1 right; `supervisor` state; `reason` latched reason or empty;
+/// `drive_link` boot/configuring/enabling/running/faulted; `drive_state` CiA 402 state;
+/// `phase` gait phase index (0 LR … 4 TSw); knee angle and velocity (IMU estimate);
+/// `tau_i_nm` interaction torque, `tau_r_nm` SEA torque, `tau_r_desired_nm` eq. (18);
+/// `motor_velocity_rad_s` measured; `command_rad_s` the tick's command;
+/// `sent_rpm` the setpoint the RPDO carried (0 when not running).
+pub const TELEMETRY_HEADER: &str = "t_s,late_us,leg,supervisor,reason,drive_link,drive_state,phase,knee_angle_rad,knee_velocity_rad_s,tau_i_nm,tau_r_nm,tau_r_desired_nm,motor_velocity_rad_s,command_rad_s,sent_rpm";
+
+/// Where the logs go; either may be off.
+pub struct Logs {
+    candump: Option<Box<dyn Write>>,
+    telemetry: Option<Box<dyn Write>>,
+    /// Wall-clock time of the session's start [µs since the epoch], for candump stamps.
+    epoch_us: u64,
+}
+
+impl Logs {
+    pub fn new(candump: Option<Box<dyn Write>>, telemetry: Option<Box<dyn Write>>, epoch_us: u64) -> io::Result<Self> {
+        let mut logs = Self { candump, telemetry, epoch_us };
+        if let Some(t) = logs.telemetry.as_mut() {
+            writeln!(t, "{TELEMETRY_HEADER}")?;
+        }
+        Ok(logs)
+    }
+
+    /// No logs.
+    pub fn none() -> Self {
+        Self { candump: None, telemetry: None, epoch_us: 0 }
+    }
+
+    /// One frame, at `now_us` after the start.
+    pub fn frame(&mut self, now_us: u64, iface: &str, f: &RawFrame) -> io::Result<()> {
+        if let Some(out) = self.candump.as_mut() {
+            writeln!(out, "{}", candump_line(self.epoch_us + now_us, iface, f))?;
+        }
+        Ok(())
+    }
+
+    /// One leg's tick.
+    pub fn telemetry(&mut self, now_us: u64, late_us: u64, leg: usize, out: &LegOutputs, drive: &Drive, sent_rpm: i32) -> io::Result<()> {
+        let Some(w) = self.telemetry.as_mut() else { return Ok(()) };
+        let t = &out.telemetry;
+        let reason = out.supervisor.latched.map(|r| std::format!("{r:?}")).unwrap_or_default();
+        let link = match drive.link() {
+            Link::Boot { .. } => "boot",
+            Link::Configuring { .. } => "configuring",
+            Link::Enabling { .. } => "enabling",
+            Link::Running => "running",
+            Link::Faulted(_) => "faulted",
+        };
+        let state = match out.supervisor.state {
+            State::Init => "init",
+            State::Ready => "ready",
+            State::Running => "running",
+            State::SafeStop => "safe-stop",
+            State::Fault => "fault",
+        };
+        writeln!(
+            w,
+            "{:.3},{late_us},{leg},{state},{reason},{link},{:?},{},{:.5},{:.5},{:.4},{:.4},{:.4},{:.3},{:.3},{sent_rpm}",
+            now_us as f64 * 1e-6,
+            drive.state(),
+            t.gait.phase.index(),
+            t.knee_angle,
+            t.knee_velocity,
+            t.measured.tau_i,
+            t.measured.tau_r,
+            t.control.tau_r_desired,
+            t.measured.motor_velocity,
+            out.command,
+        )
+    }
+
+    pub fn flush(&mut self) -> io::Result<()> {
+        for w in [self.candump.as_mut(), self.telemetry.as_mut()].into_iter().flatten() {
+            w.flush()?;
+        }
+        Ok(())
+    }
+}
+
+/// `(1702582343.123456) can0 201#0F00E8030000`: candump -L's line.
+pub fn candump_line(epoch_us: u64, iface: &str, f: &RawFrame) -> std::string::String {
+    use core::fmt::Write as _;
+    let mut s = std::format!("({}.{:06}) {iface} {:03X}#", epoch_us / 1_000_000, epoch_us % 1_000_000, f.id);
+    for b in f.bytes() {
+        let _ = write!(s, "{b:02X}");
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn candump_lines_have_the_l_format() {
+        let f = RawFrame::new(0x201, &[0x0F, 0x00, 0xE8, 0x03, 0x00, 0x00]).unwrap();
+        assert_eq!(candump_line(1_702_582_343_000_042, "can0", &f), "(1702582343.000042) can0 201#0F00E8030000");
+        assert_eq!(candump_line(5, "vcan0", &RawFrame::new(0x080, &[]).unwrap()), "(0.000005) vcan0 080#");
+    }
+}

@@ -1,0 +1,188 @@
+//! The thin std shell around the core for a Linux controller (`exo-run`)
+//! and its tests: a [`Port`] per leg (SocketCAN in `exo-run`, an in-process
+//! bus in the tests), the per-tick [`Session`] (frames in → tick → frames
+//! out, shutdown), the candump and telemetry logs and the loop-jitter
+//! histogram. Clocks and sleeping stay in the binary: a session is driven
+//! with the tick's time, so it runs the same against a simulated world.
+
+pub mod jitter;
+#[cfg(all(feature = "socketcan", target_os = "linux"))]
+pub mod linux;
+pub mod logs;
+
+use crate::artifact::Gains;
+use crate::bus::LegBus;
+use crate::canopen::{self, DriveState, RawFrame};
+use crate::control::ControllerKind;
+use crate::drive::{Link, FRAMES_PER_TICK};
+use crate::supervisor::State;
+use crate::tick::{Leg, LegOutputs};
+use logs::Logs;
+use std::io;
+use std::string::{String, ToString};
+use std::vec::Vec;
+
+/// What a port hands over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Received {
+    Frame(RawFrame),
+    /// The controller reports bus-off.
+    BusOff,
+}
+
+/// One CAN interface, non-blocking.
+pub trait Port {
+    /// The next received frame or event, `None` when nothing is waiting.
+    fn receive(&mut self) -> io::Result<Option<Received>>;
+    fn send(&mut self, f: &RawFrame) -> io::Result<()>;
+    /// The interface's name, for the logs.
+    fn name(&self) -> &str;
+}
+
+/// Longest a shutdown waits for the drives to leave operation [µs].
+const SHUTDOWN_TIMEOUT_US: u64 = 1_000_000;
+
+/// What a session saw, for its summary.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Stats {
+    pub ticks: u64,
+    pub frames_in: u64,
+    pub frames_out: u64,
+    /// Bits on the wire both ways without stuffing (47 + 8 per data byte).
+    pub bits: u64,
+    /// First time each leg's drive was in operation enabled [µs].
+    pub enabled_at_us: Vec<Option<u64>>,
+    /// Largest |setpoint| sent in an RPDO [rpm], and the artifact's limit.
+    pub max_sent_rpm: u32,
+    pub limit_rpm: u32,
+    /// RPDOs whose setpoint exceeded the limit (must stay 0).
+    pub over_limit: u64,
+    /// The first drive fault or supervisor stop of each leg, described.
+    pub first_fault: Vec<Option<String>>,
+    /// Send errors (a full queue, a controller off the bus).
+    pub send_errors: u64,
+}
+
+/// One leg's controller and its bus.
+struct LegState {
+    leg: Leg,
+    bus: LegBus,
+}
+
+/// The runtime on its buses, one tick at a time.
+pub struct Session<'g> {
+    gains: &'g Gains,
+    legs: Vec<LegState>,
+    dry_run: bool,
+    stopping_since: Option<u64>,
+    pub stats: Stats,
+}
+
+impl<'g> Session<'g> {
+    /// A session for `legs` legs (one port each) with the controller `kind`.
+    /// With `dry_run` the drives are configured and started but never enabled.
+    pub fn new(gains: &'g Gains, legs: usize, kind: ControllerKind, dry_run: bool) -> Self {
+        let limit_rpm = canopen::rpm_setpoint(gains.limits.max_motor_velocity_rad_s, gains.limits.max_motor_velocity_rad_s).unsigned_abs();
+        Self {
+            gains,
+            legs: (0..legs).map(|_| LegState { leg: Leg::new(kind), bus: LegBus::new(gains) }).collect(),
+            dry_run,
+            stopping_since: None,
+            stats: Stats { enabled_at_us: std::vec![None; legs], first_fault: std::vec![None; legs], limit_rpm, ..Stats::default() },
+        }
+    }
+
+    /// One tick at `now_us` (monotonic, from the session's start): take what
+    /// each port received, run each leg's tick, send its frames. `late_us`
+    /// (how late the loop woke) goes to the telemetry.
+    pub fn tick<P: Port>(&mut self, now_us: u64, late_us: u64, ports: &mut [P], logs: &mut Logs) -> io::Result<Vec<LegOutputs>> {
+        self.stats.ticks += 1;
+        let enable = !self.dry_run && self.stopping_since.is_none();
+        let mut outputs = Vec::with_capacity(self.legs.len());
+        for (i, (state, port)) in self.legs.iter_mut().zip(ports.iter_mut()).enumerate() {
+            while let Some(r) = port.receive()? {
+                match r {
+                    Received::Frame(f) => {
+                        self.stats.frames_in += 1;
+                        self.stats.bits += 47 + 8 * f.len as u64;
+                        logs.frame(now_us, port.name(), &f)?;
+                        state.bus.receive(now_us, &f);
+                    }
+                    Received::BusOff => state.bus.bus_off(),
+                }
+            }
+            let inputs = state.bus.take_inputs(now_us);
+            let out = state.leg.step(self.gains, now_us, &inputs, enable, false);
+            let mut frames = heapless::Vec::<RawFrame, FRAMES_PER_TICK>::new();
+            state.bus.transmit(now_us, out.command, enable, &mut frames);
+            let mut sent_rpm = 0;
+            for f in &frames {
+                if f.id == canopen::COB_RPDO1 + state.bus.drive.node as u16 && f.len == 6 {
+                    sent_rpm = i32::from_le_bytes([f.data[2], f.data[3], f.data[4], f.data[5]]);
+                    self.stats.max_sent_rpm = self.stats.max_sent_rpm.max(sent_rpm.unsigned_abs());
+                    self.stats.over_limit += (sent_rpm.unsigned_abs() > self.stats.limit_rpm) as u64;
+                }
+                match port.send(f) {
+                    Ok(()) => {
+                        self.stats.frames_out += 1;
+                        self.stats.bits += 47 + 8 * f.len as u64;
+                        logs.frame(now_us, port.name(), f)?;
+                    }
+                    Err(_) => self.stats.send_errors += 1,
+                }
+            }
+            if state.bus.drive.link() == Link::Running {
+                self.stats.enabled_at_us[i].get_or_insert(now_us);
+            }
+            let fault = match (state.bus.drive.fault(), out.supervisor.latched) {
+                (Some(f), _) => Some(f.to_string()),
+                // In init the supervisor also names what it waits for: only a latched stop counts.
+                (None, Some(reason)) if matches!(out.supervisor.state, State::SafeStop | State::Fault) => {
+                    Some(std::format!("supervisor: {reason:?}"))
+                }
+                _ => None,
+            };
+            if let Some(f) = fault {
+                self.stats.first_fault[i].get_or_insert(f);
+            }
+            logs.telemetry(now_us, late_us, i, &out, &state.bus.drive, sent_rpm)?;
+            outputs.push(out);
+        }
+        Ok(outputs)
+    }
+
+    /// Begin the shutdown: from the next tick every drive is quick-stopped, then disabled.
+    pub fn begin_shutdown(&mut self, now_us: u64) {
+        self.stopping_since.get_or_insert(now_us);
+    }
+
+    pub fn stopping(&self) -> bool {
+        self.stopping_since.is_some()
+    }
+
+    /// True once every drive has left operation (or the wait is over).
+    pub fn shutdown_done(&self, now_us: u64) -> bool {
+        let Some(since) = self.stopping_since else { return false };
+        let settled = self
+            .legs
+            .iter()
+            .all(|l| !matches!(l.bus.drive.state(), DriveState::OperationEnabled | DriveState::QuickStopActive) || l.bus.drive.faulted());
+        (settled && now_us > since) || now_us.saturating_sub(since) > SHUTDOWN_TIMEOUT_US
+    }
+
+    /// The last frames: NMT reset communication to every drive (its
+    /// heartbeat consumer off, so it does not fault once the runtime is gone).
+    pub fn release<P: Port>(&mut self, now_us: u64, ports: &mut [P], logs: &mut Logs) -> io::Result<()> {
+        for (state, port) in self.legs.iter().zip(ports.iter_mut()) {
+            let f = state.bus.drive.release();
+            port.send(&f)?;
+            logs.frame(now_us, port.name(), &f)?;
+        }
+        Ok(())
+    }
+
+    /// Each leg's drive link.
+    pub fn links(&self) -> Vec<Link> {
+        self.legs.iter().map(|l| l.bus.drive.link()).collect()
+    }
+}

@@ -1,0 +1,121 @@
+//! exo-nodes: the simulated world behind a real CAN interface. The wearer
+//! walks (gait at 2 km/h) with the robot; the IMUs, the F/T sensor, the link
+//! encoder and the EPOS are the nodes of `exo_sim::bus::WorldNodes`, on
+//! SocketCAN instead of the in-process bus, in real time. Once the runtime
+//! sends setpoints the world moves one tick per RPDO1, at once (as a drive
+//! applies its setpoint on reception, and as CANopen sensors sample on
+//! SYNC), so a command acts in the tick it was computed for; before that,
+//! and if the RPDOs stop, it runs on its own 5 ms deadlines. Run `exo-run` on
+//! the same interface to close the loop (the vcan VM test).
+
+use clap::Parser;
+use exo_runtime::host::linux::{monotonic_ns, sleep_until_ns, SocketPort, ERROR_BUS_OFF};
+use exo_runtime::host::{Port, Received};
+use exo_sim::bus::WorldNodes;
+use exo_sim::experiment::{Experiment, Setup};
+use exo_sim::scene::Scene;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// Simulated exoskeleton nodes (EPOS, F/T, IMUs, link encoder) and a walking wearer on a CAN interface.
+#[derive(Debug, Parser)]
+#[command(name = "exo-nodes", version)]
+struct Args {
+    /// The artifact whose subject, COB-IDs and node id the world uses.
+    artifact: PathBuf,
+    /// CAN interface (e.g. vcan0).
+    #[arg(long, default_value = "vcan0")]
+    iface: String,
+    /// Stop after this many seconds (default: until SIGINT/SIGTERM).
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Seed of the subject draw and the sensor noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// At this time [s], put a bus-off error frame on the interface (a vcan
+    /// passes it to the runtime's socket as its controller's report).
+    #[arg(long)]
+    bus_off_at: Option<f64>,
+}
+
+fn main() -> ExitCode {
+    match run(&Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("exo-nodes: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let bytes = std::fs::read(&args.artifact).map_err(|e| format!("cannot read the artifact {}: {e}", args.artifact.display()))?;
+    let g = exo_runtime::decode(&bytes).map_err(|e| format!("{}: {e}", args.artifact.display()))?;
+    let mut port = SocketPort::open(&args.iface).map_err(|e| e.to_string())?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| format!("cannot install the signal handler: {e}"))?;
+    }
+    let setup = Setup::new(Experiment::Gait, args.seconds.unwrap_or(f64::INFINITY), args.seed);
+    let mut scene = Scene::new(&g, &g, &setup);
+    let mut nodes = WorldNodes::new(&g);
+    let period_ns = (g.ts_s as f64 * 1e9).round() as u64;
+    let ticks = args.seconds.map(|s| (s / g.ts_s as f64).round() as usize);
+    let (mut sent, mut received, mut max_rpm) = (0u64, 0u64, 0i32);
+    let start = monotonic_ns();
+    println!("exo-nodes: {} on {}: EPOS node {}, gait at 2 km/h, seed {}", g.subject, args.iface, g.can.epos_node_id, args.seed);
+    let mut bus_off_at = args.bus_off_at.map(|s| start + (s * 1e9) as u64);
+    let rpdo1 = exo_runtime::canopen::COB_RPDO1 + g.can.epos_node_id as u16;
+    let mut k = 0usize;
+    let mut deadline = start + period_ns;
+    let mut send = |port: &mut SocketPort, frames: &[exo_runtime::canopen::RawFrame]| -> Result<(), String> {
+        for f in frames {
+            port.send(f).map_err(|e| format!("{}: send: {e}", args.iface))?;
+        }
+        sent += frames.len() as u64;
+        Ok(())
+    };
+    let mut out = Vec::new();
+    nodes.transmit(&g, 0, &scene.sense(0), &scene.p, &scene.s, &mut out);
+    send(&mut port, &out)?;
+    while ticks.is_none_or(|n| k < n) && !stop.load(Ordering::Relaxed) {
+        // The runtime's frames; the EPOS answers at once (TPDOs to SYNC, SDO replies).
+        let mut setpoint_arrived = false;
+        while let Some(r) = port.receive().map_err(|e| format!("{}: {e}", args.iface))? {
+            if let Received::Frame(f) = r {
+                received += 1;
+                let mut answers = Vec::new();
+                nodes.receive(&f, &mut answers);
+                send(&mut port, &answers)?;
+                setpoint_arrived |= f.id == rpdo1;
+            }
+        }
+        let now = monotonic_ns();
+        if let Some(at) = bus_off_at.filter(|&at| now >= at) {
+            port.send_error_frame(ERROR_BUS_OFF).map_err(|e| format!("{}: error frame: {e}", args.iface))?;
+            println!("exo-nodes: bus-off error frame sent at {:.3} s", (at - start) as f64 * 1e-9);
+            bus_off_at = None;
+        }
+        if !setpoint_arrived && now < deadline {
+            sleep_until_ns(deadline.min(now + 50_000));
+            continue;
+        }
+        max_rpm = max_rpm.max(nodes.epos.setpoint_rpm.abs());
+        if !scene.act(nodes.setpoint_rad_s(), 0.0) {
+            return Err(format!("the simulated plant diverged at {:.3} s", k as f64 * g.ts_s as f64));
+        }
+        k += 1;
+        // Slaved to the RPDOs, the own deadline only catches their absence.
+        deadline = if setpoint_arrived { now + period_ns * 3 / 2 } else { deadline + period_ns };
+        let mut out = Vec::new();
+        nodes.transmit(&g, (now - start) / 1000, &scene.sense(k), &scene.p, &scene.s, &mut out);
+        send(&mut port, &out)?;
+    }
+    println!(
+        "exo-nodes: result ticks={k} sent={sent} received={received} epos_state={:?} operational={} max_setpoint_rpm={max_rpm}",
+        nodes.epos.state, nodes.epos.operational
+    );
+    Ok(())
+}

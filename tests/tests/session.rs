@@ -1,0 +1,212 @@
+//! exo-run's session (exo_runtime::host::Session: ports → tick → ports,
+//! shutdown, logs) against the simulated nodes and a walking wearer on an
+//! in-process bus: everything exo-run does except SocketCAN and the clock.
+//! The SocketCAN path itself runs in tests/vcan-vm.sh.
+
+use exo_runtime::canopen::{DriveState, RawFrame};
+use exo_runtime::control::ControllerKind;
+use exo_runtime::drive::Link;
+use exo_runtime::host::logs::Logs;
+use exo_runtime::host::{Port, Received, Session};
+use exo_sim::bus::WorldNodes;
+use exo_sim::experiment::{Experiment, Setup};
+use exo_sim::scene::Scene;
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::io::Write;
+use std::rc::Rc;
+
+/// Frames both ways between the runtime's port and the nodes.
+#[derive(Default)]
+struct Wire {
+    to_runtime: VecDeque<Received>,
+    to_nodes: Vec<RawFrame>,
+}
+
+struct WirePort(Rc<RefCell<Wire>>);
+
+impl Port for WirePort {
+    fn receive(&mut self) -> std::io::Result<Option<Received>> {
+        Ok(self.0.borrow_mut().to_runtime.pop_front())
+    }
+    fn send(&mut self, f: &RawFrame) -> std::io::Result<()> {
+        self.0.borrow_mut().to_nodes.push(*f);
+        Ok(())
+    }
+    fn name(&self) -> &str {
+        "sim0"
+    }
+}
+
+/// A shared byte buffer for the logs.
+#[derive(Clone, Default)]
+struct Buffer(Rc<RefCell<Vec<u8>>>);
+
+impl Write for Buffer {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0.borrow_mut().extend_from_slice(b);
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+struct Bench {
+    g: exo_runtime::Gains,
+    scene: Scene,
+    nodes: WorldNodes,
+    wire: Rc<RefCell<Wire>>,
+    ports: Vec<WirePort>,
+    k: usize,
+    /// True interaction torque per tick once the drive runs [Nm].
+    tau_i: Vec<f64>,
+}
+
+impl Bench {
+    fn new() -> Self {
+        let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.gains")).unwrap();
+        let g = exo_runtime::decode(&bytes).unwrap();
+        let setup = Setup::new(Experiment::Gait, 60.0, 1);
+        let scene = Scene::new(&g, &g, &setup);
+        let nodes = WorldNodes::new(&g);
+        let wire = Rc::new(RefCell::new(Wire::default()));
+        let ports = vec![WirePort(Rc::clone(&wire))];
+        Self { g, scene, nodes, wire, ports, k: 0, tau_i: Vec::new() }
+    }
+
+    /// The sensors' frames of tick `k` onto the wire.
+    fn sense(&mut self) {
+        let now_us = self.k as u64 * 5000;
+        let inputs = self.scene.sense(self.k);
+        let mut out = Vec::new();
+        self.nodes.transmit(&self.g, now_us, &inputs, &self.scene.p, &self.scene.s, &mut out);
+        self.wire.borrow_mut().to_runtime.extend(out.into_iter().map(Received::Frame));
+    }
+
+    /// One 5 ms tick: the session reads what the nodes sent, the nodes take
+    /// its frames at once (TPDOs for the next tick, the setpoint for this
+    /// one), the plant moves, the sensors read the next tick. The command
+    /// acts in the tick it was computed for, as when the drive gets the RPDO
+    /// within the tick.
+    fn tick(&mut self, session: &mut Session, logs: &mut Logs) {
+        if self.k == 0 {
+            self.sense();
+        }
+        session.tick(self.k as u64 * 5000, 0, &mut self.ports, logs).unwrap();
+        let mut answers = Vec::new();
+        for f in std::mem::take(&mut self.wire.borrow_mut().to_nodes) {
+            self.nodes.receive(&f, &mut answers);
+        }
+        self.wire.borrow_mut().to_runtime.extend(answers.into_iter().map(Received::Frame));
+        if session.links()[0] == Link::Running {
+            self.tau_i.push(self.scene.p.interaction_torque(&self.scene.s));
+        }
+        assert!(self.scene.act(self.nodes.setpoint_rad_s(), 0.0), "the plant diverged");
+        self.k += 1;
+        self.sense();
+    }
+
+    fn run(&mut self, session: &mut Session, logs: &mut Logs, seconds: f64) {
+        for _ in 0..(seconds / 0.005) as usize {
+            self.tick(session, logs);
+        }
+    }
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+#[test]
+fn the_session_enables_the_drive_walks_with_the_wearer_and_shuts_down_cleanly() {
+    let mut bench = Bench::new();
+    let g = bench.g.clone();
+    let (candump, telemetry) = (Buffer::default(), Buffer::default());
+    let mut logs = Logs::new(Some(Box::new(candump.clone())), Some(Box::new(telemetry.clone())), 1_700_000_000_000_000).unwrap();
+    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    bench.run(&mut session, &mut logs, 20.0);
+    let s = session.stats.clone();
+    let enabled = s.enabled_at_us[0].expect("the drive reached operation enabled");
+    assert!(enabled < 500_000, "enabled after {enabled} µs: the start-up is 26 SDOs and the CiA 402 walk");
+    assert_eq!(s.first_fault[0], None, "no fault in 20 s of walking");
+    assert_eq!(s.over_limit, 0);
+    assert!(s.max_sent_rpm > 0 && s.max_sent_rpm <= s.limit_rpm, "{} rpm", s.max_sent_rpm);
+    // The controller works through the session: the wearer feels a fraction
+    // of the 23.4 Nm RMS a motor-off robot gives (`exo-synth simulate`, seed 1).
+    let after_warmup = &bench.tau_i[bench.tau_i.len() - 3000..];
+    let r = rms(after_warmup);
+    assert!(r < 8.0, "τ_i RMS {r:.2} Nm over the last 15 s");
+    // Per tick: SYNC + RPDO, the nodes' 2 TPDOs, F/T, link, IMUs at 100 Hz (3 frames a tick), heartbeats.
+    let per_tick = (s.frames_in + s.frames_out) as f64 / s.ticks as f64;
+    assert!((9.0..10.0).contains(&per_tick), "{per_tick} frames per tick");
+
+    // Shutdown: quick stop, then disabled, then NMT reset communication.
+    session.begin_shutdown(bench.k as u64 * 5000);
+    let mut ticks = 0;
+    while !session.shutdown_done(bench.k as u64 * 5000) {
+        bench.tick(&mut session, &mut logs);
+        ticks += 1;
+        assert!(ticks < 200, "the shutdown did not settle");
+    }
+    assert_eq!(bench.nodes.epos.state, DriveState::SwitchOnDisabled, "after {ticks} ticks");
+    assert_eq!(bench.nodes.epos.setpoint_rpm, 0);
+    session.release(bench.k as u64 * 5000, &mut bench.ports, &mut logs).unwrap();
+    for f in std::mem::take(&mut bench.wire.borrow_mut().to_nodes) {
+        bench.nodes.receive(&f, &mut Vec::new());
+    }
+    assert_eq!(bench.nodes.epos.object(0x1016, 1), Some(0), "the drive no longer watches the runtime's heartbeat");
+    // A second of silence afterwards: the drive does not fault.
+    let mut emcy = Vec::new();
+    for k in 0..200 {
+        bench.nodes.epos.advance((bench.k + k) as u64 * 5000, &mut emcy);
+    }
+    assert_ne!(bench.nodes.epos.state, DriveState::Fault);
+
+    // The logs: one candump line per frame, one telemetry row per tick.
+    let candump = String::from_utf8(candump.0.borrow().clone()).unwrap();
+    let lines: Vec<&str> = candump.lines().collect();
+    assert_eq!(lines.len() as u64, session.stats.frames_in + session.stats.frames_out + 1);
+    assert!(lines[0].starts_with("(1700000000.000000) sim0 ") && lines.iter().all(|l| l.contains('#')));
+    assert!(lines.last().unwrap().ends_with(" 000#8201"), "last: NMT reset communication of node 1: {}", lines.last().unwrap());
+    let telemetry = String::from_utf8(telemetry.0.borrow().clone()).unwrap();
+    let rows: Vec<&str> = telemetry.lines().collect();
+    assert_eq!(rows[0], exo_runtime::host::logs::TELEMETRY_HEADER);
+    assert_eq!(rows.len() as u64, session.stats.ticks + 1);
+    let columns = rows[0].split(',').count();
+    assert!(rows.iter().all(|r| r.split(',').count() == columns));
+    assert!(rows.iter().any(|r| r.contains(",running,,running,OperationEnabled,")), "supervisor and drive running at some tick");
+}
+
+#[test]
+fn a_dry_run_starts_the_drive_but_never_enables_it() {
+    let mut bench = Bench::new();
+    let g = bench.g.clone();
+    let mut session = Session::new(&g, 1, ControllerKind::Markovian, true);
+    let mut logs = Logs::none();
+    let mut max_setpoint = 0;
+    for _ in 0..1000 {
+        bench.tick(&mut session, &mut logs);
+        max_setpoint = max_setpoint.max(bench.nodes.epos.setpoint_rpm.abs());
+        assert_ne!(bench.nodes.epos.state, DriveState::OperationEnabled);
+    }
+    assert!(bench.nodes.epos.operational, "configured and NMT-started");
+    assert_eq!((max_setpoint, session.stats.max_sent_rpm), (0, 0));
+    // The drive is held, not faulted (the supervisor may stop: the wearer
+    // walks against a passive robot, whose τ_i passes its limit).
+    assert!(matches!(session.links()[0], Link::Enabling { .. }), "{:?}", session.links());
+}
+
+#[test]
+fn bus_off_reported_by_the_port_stops_the_leg_in_that_tick() {
+    let mut bench = Bench::new();
+    let g = bench.g.clone();
+    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut logs = Logs::none();
+    bench.run(&mut session, &mut logs, 5.0);
+    assert_eq!(session.stats.first_fault[0], None);
+    bench.wire.borrow_mut().to_runtime.push_back(Received::BusOff);
+    let legs = session.tick(bench.k as u64 * 5000, 0, &mut bench.ports, &mut logs).unwrap();
+    assert_eq!(legs[0].command, 0.0, "the safe command in the tick the bus-off arrives");
+    assert_eq!(session.stats.first_fault[0].as_deref(), Some("the CAN controller is bus-off"));
+}

@@ -1,0 +1,137 @@
+#!/usr/bin/env bash
+# The vcan VM test: exo-run over a real SocketCAN (this machine's kernel has
+# no CAN). Boots Debian's kernel in qemu with an initramfs holding busybox,
+# the kernel's can, can-raw, can-dev and vcan modules, iproute2's `ip`,
+# exo-run, exo-nodes (the simulated EPOS, F/T, IMUs, link encoder and a
+# walking wearer) and gains/paper.gains; inside, vcan0 comes up and
+#   1. exo-run and exo-nodes close the loop for 6 s, then exo-run gets
+#      SIGINT: quick stop, disable, NMT reset, exit 0;
+#   2. exo-nodes puts a bus-off error frame on vcan0 at 3 s: exo-run must
+#      latch it and exit 1.
+# The host checks the result lines (drive enabled, frames per tick, every
+# setpoint within the limit, loop timing) and decodes the candump log with
+# python-can, cantools and canopen (tests/candump_check.py).
+#
+#   tests/vcan-vm.sh            # needs root or sudo for apt-get the first time
+#
+# Downloads (cached in target/vcan-vm): the linux-image package of the
+# running Debian release. Installs when missing: qemu-system-x86,
+# busybox-static, cpio; pip: python-can, cantools, canopen.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$PWD
+work=$root/target/vcan-vm
+mkdir -p "$work"
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+
+need=()
+command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
+[ -x /bin/busybox ] && /bin/busybox --list >/dev/null 2>&1 && ldd /bin/busybox 2>&1 | grep -q "not a dynamic" || need+=(busybox-static)
+command -v cpio >/dev/null || need+=(cpio)
+if ((${#need[@]})); then
+  echo "vcan-vm: installing ${need[*]}" >&2
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
+fi
+python3 -c "import can, cantools, canopen" 2>/dev/null || {
+  echo "vcan-vm: installing python-can, cantools, canopen (PyPI) for the candump check" >&2
+  python3 -m pip install -q --break-system-packages python-can cantools canopen 2>/dev/null || python3 -m pip install -q python-can cantools canopen
+}
+
+# The kernel: Debian's current linux-image, unpacked once.
+kpkg=$(apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-/ {print $2; exit}')
+[ -n "$kpkg" ] || { echo "vcan-vm: cannot find Debian's linux-image-amd64 package (apt-get update?)" >&2; exit 2; }
+kver=${kpkg#linux-image-}
+if [ ! -f "$work/kernel/boot/vmlinuz-$kver" ]; then
+  echo "vcan-vm: fetching $kpkg" >&2
+  (cd "$work" && rm -f linux-image-*.deb && apt-get download "$kpkg" >/dev/null 2>&1 && rm -rf kernel && dpkg -x linux-image-*.deb kernel)
+fi
+
+echo "vcan-vm: building exo-run and exo-nodes (--features socketcan)" >&2
+cargo build --release -q -p exo-runtime --features socketcan --bin exo-run
+cargo build --release -q -p exo-sim --features socketcan --bin exo-nodes
+
+# The initramfs.
+rd=$work/initramfs
+rm -rf "$rd" && mkdir -p "$rd"/{bin,dev,proc,sys,tmp,lib/modules,data}
+cp /bin/busybox "$rd/bin/"
+for a in sh mount insmod sleep kill cat echo poweroff wc grep mkdir; do ln -s busybox "$rd/bin/$a"; done
+mods=$work/kernel/lib/modules/$kver/kernel
+for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko; do
+  cp "$mods/$m" "$rd/lib/modules/"
+done
+copy_with_libs() { # binary → /bin, and every shared library it links at the same path
+  cp "$1" "$rd/bin/"
+  strip "$rd/bin/$(basename "$1")" 2>/dev/null || true
+  ldd "$1" | grep -o '/[^ ]*' | while read -r lib; do
+    mkdir -p "$rd$(dirname "$lib")" && cp -L "$lib" "$rd$lib"
+  done
+}
+copy_with_libs "$(command -v ip)"
+copy_with_libs "$root/target/release/exo-run"
+copy_with_libs "$root/target/release/exo-nodes"
+cp "$root/gains/paper.gains" "$rd/data/"
+cat > "$rd/init" <<'EOF'
+#!/bin/sh
+mount -t proc proc /proc; mount -t sysfs sys /sys; mount -t devtmpfs dev /dev
+for m in can can-raw can-dev vcan; do insmod /lib/modules/$m.ko || echo "VM: insmod $m failed"; done
+ip link add dev vcan0 type vcan && ip link set up vcan0 || echo "VM: vcan0 did not come up"
+echo "VM: vcan0 up"
+# 1. A closed loop, ended by SIGINT.
+exo-nodes /data/paper.gains --iface vcan0 --seconds 9 > /tmp/nodes1.txt 2>&1 &
+nodes=$!
+exo-run /data/paper.gains --iface vcan0 --candump /tmp/run1.log --telemetry /tmp/run1.csv > /tmp/run1.txt 2>&1 &
+run=$!
+sleep 6
+kill -INT $run
+wait $run; echo "VM: run1 exit $?"
+wait $nodes
+cat /tmp/run1.txt /tmp/nodes1.txt
+echo "VM: telemetry rows $(wc -l < /tmp/run1.csv)"
+echo "VM: candump begin"; cat /tmp/run1.log; echo "VM: candump end"
+# 2. Bus-off at 3 s.
+exo-nodes /data/paper.gains --iface vcan0 --seconds 5 --bus-off-at 3 > /tmp/nodes2.txt 2>&1 &
+nodes=$!
+exo-run /data/paper.gains --iface vcan0 --seconds 4 > /tmp/run2.txt 2>&1
+echo "VM: run2 exit $?"
+wait $nodes
+cat /tmp/run2.txt /tmp/nodes2.txt | sed 's/^/run2: /'
+echo "VM: done"
+poweroff -f
+EOF
+chmod +x "$rd/init"
+(cd "$rd" && find . | cpio -o -H newc --quiet | gzip -1) > "$work/initramfs.cpio.gz"
+
+# Plain emulation (TCG): the whole run takes about 25 s. KVM would give
+# better timing figures but hangs at boot on this machine's nested
+# virtualisation, so the loop-jitter figures here are an emulated CPU's.
+echo "vcan-vm: booting $kpkg in qemu" >&2
+start=$(date +%s)
+timeout 120 qemu-system-x86_64 -accel tcg -m 512 -smp 2 -nographic -no-reboot \
+  -kernel "$work/kernel/boot/vmlinuz-$kver" -initrd "$work/initramfs.cpio.gz" \
+  -append "console=ttyS0 quiet loglevel=3 panic=-1 edd=off" > "$work/console.txt" 2>&1 || true
+echo "vcan-vm: VM ran $(($(date +%s) - start)) s" >&2
+tr -d '\r' < "$work/console.txt" > "$work/console.clean.txt"
+out=$work/console.clean.txt
+sed -n '/VM: candump begin$/,/VM: candump end$/p' "$out" | sed '1d;$d' > "$work/run1.candump.log"
+grep -v '^(' "$out" | grep -E '^(VM|exo-|  |loop jitter|run2)' | grep -v '^VM: candump' || true
+
+fail() { echo "vcan-vm: FAIL: $*" >&2; exit 1; }
+grep -q 'VM: done' "$out" || fail "the VM did not finish (see $out)"
+grep -q 'VM: vcan0 up' "$out" || fail "vcan0 did not come up"
+r1=$(grep -m1 '^exo-run: result' "$out") || fail "no result line from exo-run (run 1)"
+field() { echo "$1" | tr ' ' '\n' | sed -n "s/^$2=//p"; }
+grep -q 'VM: run1 exit 0' "$out" || fail "run 1: exo-run did not exit 0 after SIGINT"
+grep -q 'signal received' "$out" || fail "run 1: SIGINT not seen"
+[[ $(field "$r1" enabled) == *s ]] || fail "run 1: the drive never reached operation enabled ($r1)"
+[ "$(field "$r1" over_limit)" = 0 ] || fail "run 1: setpoints beyond the limit"
+[ "$(field "$r1" faults)" = none ] || fail "run 1: faults: $(field "$r1" faults)"
+fpt=$(field "$r1" frames_per_tick)
+awk -v f="$fpt" 'BEGIN { exit !(f >= 8.5 && f <= 10.5) }' || fail "run 1: $fpt frames per tick (expected ≈ 9.4)"
+grep -q 'exo-nodes: result .*epos_state=SwitchOnDisabled operational=false' "$out" || fail "run 1: the drive was not left disabled and reset"
+r2=$(grep -m1 '^run2: exo-run: result' "$out") || fail "no result line from exo-run (run 2)"
+grep -q 'VM: run2 exit 1' "$out" || fail "run 2: exo-run did not report the bus-off fault with exit 1"
+echo "$r2" | grep -q 'bus-off' || fail "run 2: no bus-off fault in: $r2"
+python3 tests/candump_check.py "$work/run1.candump.log"
+echo "vcan-vm: pass — $r1"
