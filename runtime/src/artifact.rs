@@ -164,6 +164,9 @@ pub struct EstimatorConfig {
     pub imu_rate_hz: f32,
     /// Low-pass cut-off on raw gyro and accelerometer [Hz]; 0 disables it.
     pub lowpass_hz: f32,
+    /// Low-pass cut-off on the accelerometer in the earth frame [Hz]: linear
+    /// accelerations average out there, gravity does not; 0 disables it.
+    pub earth_acc_lowpass_hz: f32,
     /// Sagittal (knee/ankle) axis in each sensor frame: thigh, shank, foot.
     pub joint_axis: [[f32; 3]; 3],
 }
@@ -546,6 +549,7 @@ impl Gains {
         positive("estimator.initial_covariance", e.initial_covariance)?;
         positive("estimator.imu_rate_hz", e.imu_rate_hz)?;
         non_negative("estimator.lowpass_hz", e.lowpass_hz)?;
+        non_negative("estimator.earth_acc_lowpass_hz", e.earth_acc_lowpass_hz)?;
         for axis in &e.joint_axis {
             let mut norm2 = 0.0f32;
             for &c in axis {

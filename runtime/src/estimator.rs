@@ -10,7 +10,11 @@
 //!
 //! Added to the printed algorithm: a gyro bias learnt while the IMU rests
 //! (slow rotation and 1 g for half a second), which the BROAD recordings show
-//! is needed (gyro integration alone drifts 8–16° over two minutes).
+//! is needed (gyro integration alone drifts 8–16° over two minutes); and,
+//! optionally (`earth_acc_lowpass_hz`), the accelerometer low-passed in the
+//! earth frame before the gradient step: linear accelerations average out
+//! there while gravity stays (the idea of VQF, Laidig & Seel 2023), which
+//! takes BROAD's fast trial from 8.8° to 1.7°.
 //!
 //! Conventions: quaternions `[w, x, y, z]` rotate sensor-frame vectors into an
 //! earth frame with z up (`v_E = q v_S q*`); the accelerometer measures the
@@ -144,6 +148,8 @@ pub struct ImuFilter {
     initialised: bool,
     gyro_lp: LowPass3,
     acc_lp: LowPass3,
+    /// The accelerometer rotated into the earth frame and low-passed there.
+    acc_earth_lp: LowPass3,
     /// Gyro bias estimate [rad/s], learnt while the IMU rests.
     bias: [f32; 3],
     /// Time the IMU has been at rest [s].
@@ -172,6 +178,7 @@ impl ImuFilter {
             initialised: false,
             gyro_lp: LowPass3 { y: [0.0; 3], primed: false },
             acc_lp: LowPass3 { y: [0.0; 3], primed: false },
+            acc_earth_lp: LowPass3 { y: [0.0; 3], primed: false },
             bias: [0.0; 3],
             rest_s: 0.0,
         }
@@ -237,7 +244,15 @@ impl ImuFilter {
             return self.q;
         }
         // Measurement quaternion: one adaptive gradient step toward gravity.
-        let a_raw = self.acc_lp.apply(acc, cfg.lowpass_hz, dt);
+        let a_sensor = self.acc_lp.apply(acc, cfg.lowpass_hz, dt);
+        let a_raw = if cfg.earth_acc_lowpass_hz > 0.0 {
+            // Averaged in the earth frame, linear accelerations cancel and
+            // gravity stays; rotated back, it is the sensor's "up" to align.
+            let earth = self.acc_earth_lp.apply(&rotate(&predicted, &a_sensor), cfg.earth_acc_lowpass_hz, dt);
+            rotate(&conj(&predicted), &earth)
+        } else {
+            a_sensor
+        };
         let n = norm3(&a_raw);
         if !(n > 0.1) {
             self.q = predicted;
@@ -380,6 +395,30 @@ mod tests {
         // Velocity: the shank turns at 2 rad/s about y relative to a still thigh.
         let v = joint_velocity(&thigh, &shank, &[0.0; 3], &[0.0, 2.0, 0.0], &[0.0, 1.0, 0.0]);
         assert!((v - 2.0).abs() < 1e-4, "{v}");
+    }
+
+    #[test]
+    fn linear_acceleration_averages_out_in_the_earth_frame() {
+        // A level IMU on a sled shaken sideways (±3 m/s² at 1 Hz, no rotation):
+        // the specific force tilts up to 17°, the attitude stays level.
+        let shaken = |c: &EstimatorConfig| {
+            let mut f = ImuFilter::new();
+            f.update(c, &[0.0; 3], &[0.0, 0.0, 9.81], 0.01);
+            let mut worst = 0.0f32;
+            for k in 0..3000 {
+                let a = 3.0 * sinf(2.0 * core::f32::consts::PI * k as f32 * 0.01);
+                f.update(c, &[0.0; 3], &[a, 0.0, 9.81], 0.01);
+                if k > 1000 {
+                    worst = worst.max(tilt_deg(&f.attitude()));
+                }
+            }
+            worst
+        };
+        let earth = cfg();
+        assert!(earth.earth_acc_lowpass_hz > 0.0, "paper.gains averages in the earth frame");
+        let sensor = EstimatorConfig { earth_acc_lowpass_hz: 0.0, ..earth };
+        let (with, without) = (shaken(&earth), shaken(&sensor));
+        assert!(with < 0.3 * without && with < 0.5, "tilt {with:.3}° with the earth-frame average, {without:.3}° without");
     }
 
     #[test]

@@ -100,6 +100,7 @@ pub fn gains(d: &Design) -> Gains {
             initial_covariance: e.initial_covariance as f32,
             imu_rate_hz: e.imu_rate_hz as f32,
             lowpass_hz: e.lowpass_hz as f32,
+            earth_acc_lowpass_hz: e.earth_acc_lowpass_hz as f32,
             joint_axis: [axis(0), axis(1), axis(2)],
         },
         gait: rt::GaitConfig {

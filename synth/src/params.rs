@@ -273,6 +273,9 @@ pub struct Estimator {
     pub imu_rate_hz: f64,
     /// 0 disables the raw-signal low-pass.
     pub lowpass_hz: f64,
+    /// Low-pass cut-off on the accelerometer in the earth frame [Hz]
+    /// (linear accelerations average out there); 0 disables it.
+    pub earth_acc_lowpass_hz: f64,
     /// Sagittal axis in the thigh, shank and foot sensor frames (unit vectors).
     pub joint_axis: Vec<Vec<f64>>,
 }
@@ -632,6 +635,7 @@ impl Subject {
         v.positive("estimator.initial_covariance", e.initial_covariance);
         v.positive("estimator.imu_rate_hz", e.imu_rate_hz);
         v.non_negative("estimator.lowpass_hz", e.lowpass_hz);
+        v.non_negative("estimator.earth_acc_lowpass_hz", e.earth_acc_lowpass_hz);
         v.rule(
             "estimator.joint_axis",
             e.joint_axis.len() == 3 && e.joint_axis.iter().all(|a| a.len() == 3),

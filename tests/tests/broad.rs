@@ -88,7 +88,7 @@ const TRIALS: [&str; 3] = ["01_undisturbed_slow_rotation_A", "21_undisturbed_fas
 
 /// The best setting of the sweep below at BROAD's 285.7 Hz (the paper's lab
 /// values are for 75–100 Hz IMUs and trust the accelerometer far too much
-/// at this rate).
+/// at this rate), with the earth-frame accelerometer low-pass of paper.gains.
 fn tuned() -> EstimatorConfig {
     EstimatorConfig { lowpass_hz: 0.0, process_noise: 1e-9, mu0: 0.1, beta: 0.0, ..paper_estimator() }
 }
@@ -101,14 +101,17 @@ fn inclination_rmse_on_the_broad_trials() {
     };
     // Gyro integration alone: no measurement quaternion (μ = 0).
     let gyro_only = EstimatorConfig { mu0: 0.0, beta: 0.0, lowpass_hz: 0.0, ..paper_estimator() };
-    // Regression bounds on the measured figures (0.48°, 8.8°, 0.71°); the
+    // The printed algorithm's accelerometer, used sample by sample.
+    let sensor_frame = EstimatorConfig { earth_acc_lowpass_hz: 0.0, ..tuned() };
+    // Regression bounds on the measured figures (0.50°, 1.69°, 0.65°); the
     // issue's bar (≤ 0.84° on every trial) is met on two trials, not on the
-    // fast combined one.
-    let bounds = [0.6, 10.0, 0.84];
+    // fast combined one. Averaging the accelerometer in the earth frame is
+    // what brings that trial from 8.8° down.
+    let bounds = [0.6, 2.0, 0.84];
     for (trial, bound) in TRIALS.iter().zip(bounds) {
         let path = dir.join(format!("{trial}.csv"));
-        let (paper, best, gyro) = (rmse(&paper_estimator(), &path), rmse(&tuned(), &path), rmse(&gyro_only, &path));
-        println!("{trial}: inclination RMSE, paper.gains {paper:.2}°, tuned {best:.2}°, gyro only {gyro:.2}°");
+        let (best, sensor, gyro) = (rmse(&tuned(), &path), rmse(&sensor_frame, &path), rmse(&gyro_only, &path));
+        println!("{trial}: inclination RMSE {best:.2}° (accelerometer in the sensor frame {sensor:.2}°, gyro only {gyro:.2}°)");
         assert!(best < bound, "{trial}: {best:.3}° ≥ {bound}°");
         assert!(best < gyro, "{trial}: the accelerometer correction must beat gyro integration ({best:.2}° vs {gyro:.2}°)");
     }
@@ -119,12 +122,12 @@ fn inclination_rmse_on_the_broad_trials() {
 fn sweep() {
     let Some(dir) = data_dir() else { return };
     let base = paper_estimator();
-    for beta in [9.7f32, 1.0, 0.0] {
+    for earth in [0.0f32, 0.05, 0.1, 0.2, 1.0] {
         for q in [1e-8f32, 1e-9, 1e-10] {
-            for mu0 in [0.1f32, 0.02, 0.005] {
-                let cfg = EstimatorConfig { lowpass_hz: 0.0, process_noise: q, mu0, beta, ..base };
+            for mu0 in [0.2f32, 0.1, 0.02] {
+                let cfg = EstimatorConfig { lowpass_hz: 0.0, earth_acc_lowpass_hz: earth, process_noise: q, mu0, beta: 0.0, ..base };
                 let e: Vec<String> = TRIALS.iter().map(|t| format!("{:.2}", rmse(&cfg, &dir.join(format!("{t}.csv"))))).collect();
-                println!("beta {beta} q {q:e} mu0 {mu0}: {}", e.join(" "));
+                println!("earth low-pass {earth} Hz, q {q:e}, mu0 {mu0}: {}", e.join(" "));
             }
         }
     }
