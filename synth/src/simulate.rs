@@ -587,14 +587,14 @@ pub fn render_faults(rows: &[FaultRow], seeds: usize) -> String {
     use std::fmt::Write;
     let mut out = String::new();
     let _ = writeln!(out, "Fault campaign: each fault injected at a random time (5–25 s; start-up faults at 0 s) into {seeds} simulated gait runs of 30 s (Markovian controller, T_s = 5 ms)");
-    let _ = writeln!(out, "{:24} {:>9} {:>13} {:>9}  {:>20}  reasons", "fault", "detected", "ticks median", "worst", "max |cmd| after");
+    let _ = writeln!(out, "{:27} {:>9} {:>13} {:>9}  {:>20}  reasons", "fault", "detected", "ticks median", "worst", "max |cmd| after");
     let mut all_ok = true;
     for r in rows {
         let ok = r.detected == r.runs && r.max_command_after <= r.command_limit;
         all_ok &= ok;
         let _ = writeln!(
             out,
-            "{:24} {:>4}/{:<4} {:>13} {:>9}  {:>10.0} (≤ {:.0})  {}{}",
+            "{:27} {:>4}/{:<4} {:>13} {:>9}  {:>10.0} (≤ {:.0})  {}{}",
             r.fault,
             r.detected,
             r.runs,
