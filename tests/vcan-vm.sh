@@ -6,8 +6,9 @@
 # walking wearer) and gains/paper.gains; inside, vcan0 comes up and
 #   1. exo-run and exo-nodes close the loop for 6 s, then exo-run gets
 #      SIGINT: quick stop, disable, NMT reset, exit 0;
-#   2. exo-nodes puts a bus-off error frame on vcan0 at 3 s: exo-run must
-#      latch it and exit 1.
+#   2. both legs, on vcan0 and vcan1, each with its own exo-nodes; the
+#      right leg's nodes put a bus-off error frame on vcan1 at 3 s: exo-run
+#      must latch it on that leg and exit 1.
 # The host checks the result lines (drive enabled, frames per tick, every
 # setpoint within the limit, loop timing) and decodes the candump log with
 # python-can, cantools and canopen (tests/candump_check.py).
@@ -27,7 +28,8 @@ if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 
 need=()
 command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
-[ -x /bin/busybox ] && /bin/busybox --list >/dev/null 2>&1 && ldd /bin/busybox 2>&1 | grep -q "not a dynamic" || need+=(busybox-static)
+# A static busybox (ldd fails on it, so its status must not fail the pipe).
+{ ldd /bin/busybox 2>&1 || true; } | grep -q "not a dynamic" || need+=(busybox-static)
 command -v cpio >/dev/null || need+=(cpio)
 if ((${#need[@]})); then
   echo "vcan-vm: installing ${need[*]}" >&2
@@ -76,7 +78,7 @@ cat > "$rd/init" <<'EOF'
 #!/bin/sh
 mount -t proc proc /proc; mount -t sysfs sys /sys; mount -t devtmpfs dev /dev
 for m in can can-raw can-dev vcan; do insmod /lib/modules/$m.ko || echo "VM: insmod $m failed"; done
-ip link add dev vcan0 type vcan && ip link set up vcan0 || echo "VM: vcan0 did not come up"
+for i in vcan0 vcan1; do ip link add dev $i type vcan && ip link set up $i || echo "VM: $i did not come up"; done
 echo "VM: vcan0 up"
 # 1. A closed loop, ended by SIGINT.
 exo-nodes /data/paper.gains --iface vcan0 --seconds 9 > /tmp/nodes1.txt 2>&1 &
@@ -90,13 +92,15 @@ wait $nodes
 cat /tmp/run1.txt /tmp/nodes1.txt
 echo "VM: telemetry rows $(wc -l < /tmp/run1.csv)"
 echo "VM: candump begin"; cat /tmp/run1.log; echo "VM: candump end"
-# 2. Bus-off at 3 s.
-exo-nodes /data/paper.gains --iface vcan0 --seconds 5 --bus-off-at 3 > /tmp/nodes2.txt 2>&1 &
-nodes=$!
-exo-run /data/paper.gains --iface vcan0 --seconds 4 > /tmp/run2.txt 2>&1
+# 2. Both legs; bus-off on the right leg's bus at 3 s.
+exo-nodes /data/paper.gains --iface vcan0 --seconds 5 --seed 1 > /tmp/nodes2l.txt 2>&1 &
+left=$!
+exo-nodes /data/paper.gains --iface vcan1 --seconds 5 --seed 2 --bus-off-at 3 > /tmp/nodes2r.txt 2>&1 &
+right=$!
+exo-run /data/paper.gains --iface vcan0 --iface vcan1 --seconds 4 > /tmp/run2.txt 2>&1
 echo "VM: run2 exit $?"
-wait $nodes
-cat /tmp/run2.txt /tmp/nodes2.txt | sed 's/^/run2: /'
+wait $left $right
+cat /tmp/run2.txt /tmp/nodes2l.txt /tmp/nodes2r.txt | sed 's/^/run2: /'
 echo "VM: done"
 poweroff -f
 EOF
@@ -132,6 +136,13 @@ awk -v f="$fpt" 'BEGIN { exit !(f >= 8.5 && f <= 10.5) }' || fail "run 1: $fpt f
 grep -q 'exo-nodes: result .*epos_state=SwitchOnDisabled operational=false' "$out" || fail "run 1: the drive was not left disabled and reset"
 r2=$(grep -m1 '^run2: exo-run: result' "$out") || fail "no result line from exo-run (run 2)"
 grep -q 'VM: run2 exit 1' "$out" || fail "run 2: exo-run did not report the bus-off fault with exit 1"
-echo "$r2" | grep -q 'bus-off' || fail "run 2: no bus-off fault in: $r2"
+[ "$(field "$r2" legs)" = 2 ] || fail "run 2: not two legs: $r2"
+[[ $(field "$r2" enabled) == *s,*s ]] || fail "run 2: both drives must reach operation enabled ($r2)"
+[[ $(field "$r2" drive_faults) == none_\|_*bus-off* ]] || fail "run 2: the right leg's drive must latch the bus-off, the left one nothing: $(field "$r2" drive_faults)"
+# The left leg should run on; under emulation three real-time processes on
+# two emulated CPUs can starve a sensor past limits.stale_after_s, so this is
+# reported, not required (tests/tests/session.rs checks the legs' independence).
+[[ $(field "$r2" faults) == none_\|_* ]] || echo "vcan-vm: note: run 2 left leg: $(field "$r2" faults | sed 's/_|_.*//')" >&2
+[ "$(field "$r2" over_limit)" = 0 ] || fail "run 2: setpoints beyond the limit"
 python3 tests/candump_check.py "$work/run1.candump.log"
 echo "vcan-vm: pass — $r1"

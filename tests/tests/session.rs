@@ -90,18 +90,28 @@ impl Bench {
     /// acts in the tick it was computed for, as when the drive gets the RPDO
     /// within the tick.
     fn tick(&mut self, session: &mut Session, logs: &mut Logs) {
+        self.begin();
+        session.tick(self.k as u64 * 5000, 0, &mut self.ports, logs).unwrap();
+        if session.links()[0] == Link::Running {
+            self.tau_i.push(self.scene.p.interaction_torque(&self.scene.s));
+        }
+        self.end();
+    }
+
+    /// Before the session's first tick: the sensors' first samples.
+    fn begin(&mut self) {
         if self.k == 0 {
             self.sense();
         }
-        session.tick(self.k as u64 * 5000, 0, &mut self.ports, logs).unwrap();
+    }
+
+    /// After the session's tick: the nodes answer, the plant moves, the next samples go out.
+    fn end(&mut self) {
         let mut answers = Vec::new();
         for f in std::mem::take(&mut self.wire.borrow_mut().to_nodes) {
             self.nodes.receive(&f, &mut answers);
         }
         self.wire.borrow_mut().to_runtime.extend(answers.into_iter().map(Received::Frame));
-        if session.links()[0] == Link::Running {
-            self.tau_i.push(self.scene.p.interaction_torque(&self.scene.s));
-        }
         assert!(self.scene.act(self.nodes.setpoint_rad_s(), 0.0), "the plant diverged");
         self.k += 1;
         self.sense();
@@ -209,4 +219,37 @@ fn bus_off_reported_by_the_port_stops_the_leg_in_that_tick() {
     let legs = session.tick(bench.k as u64 * 5000, 0, &mut bench.ports, &mut logs).unwrap();
     assert_eq!(legs[0].command, 0.0, "the safe command in the tick the bus-off arrives");
     assert_eq!(session.stats.first_fault[0].as_deref(), Some("the CAN controller is bus-off"));
+}
+
+#[test]
+fn the_legs_are_independent_a_bus_off_on_one_leaves_the_other_walking() {
+    // Two benches (worlds and buses), one session with both legs.
+    let (mut left, mut right) = (Bench::new(), Bench::new());
+    let g = left.g.clone();
+    let mut session = Session::new(&g, 2, ControllerKind::Markovian, false);
+    let mut logs = Logs::none();
+    let mut ports = vec![WirePort(Rc::clone(&left.wire)), WirePort(Rc::clone(&right.wire))];
+    let step = |session: &mut Session, logs: &mut Logs, ports: &mut Vec<WirePort>, left: &mut Bench, right: &mut Bench| {
+        left.begin();
+        right.begin();
+        let legs = session.tick(left.k as u64 * 5000, 0, ports, logs).unwrap();
+        left.end();
+        right.end();
+        legs
+    };
+    for _ in 0..1000 {
+        step(&mut session, &mut logs, &mut ports, &mut left, &mut right);
+    }
+    assert_eq!(session.stats.first_fault, vec![None, None], "both legs walk for 5 s");
+    right.wire.borrow_mut().to_runtime.push_back(Received::BusOff);
+    let mut left_commands = Vec::new();
+    for _ in 0..1000 {
+        let legs = step(&mut session, &mut logs, &mut ports, &mut left, &mut right);
+        assert_eq!(legs[1].command, 0.0, "the right leg stays in the safe state");
+        left_commands.push(legs[0].command.abs());
+    }
+    assert_eq!(session.stats.first_fault[0], None, "the left leg is untouched");
+    assert_eq!(session.stats.first_fault[1].as_deref(), Some("the CAN controller is bus-off"));
+    assert!(left_commands.iter().any(|&c| c > 1.0), "the left leg's controller keeps commanding");
+    assert_eq!(session.links()[0], Link::Running);
 }

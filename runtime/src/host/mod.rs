@@ -59,6 +59,9 @@ pub struct Stats {
     pub over_limit: u64,
     /// The first drive fault or supervisor stop of each leg, described.
     pub first_fault: Vec<Option<String>>,
+    /// The first drive fault of each leg (EMCY, lost heartbeat, bus-off, …),
+    /// also when the supervisor had stopped the leg before.
+    pub first_drive_fault: Vec<Option<String>>,
     /// Send errors (a full queue, a controller off the bus).
     pub send_errors: u64,
 }
@@ -88,7 +91,13 @@ impl<'g> Session<'g> {
             legs: (0..legs).map(|_| LegState { leg: Leg::new(kind), bus: LegBus::new(gains) }).collect(),
             dry_run,
             stopping_since: None,
-            stats: Stats { enabled_at_us: std::vec![None; legs], first_fault: std::vec![None; legs], limit_rpm, ..Stats::default() },
+            stats: Stats {
+                enabled_at_us: std::vec![None; legs],
+                first_fault: std::vec![None; legs],
+                first_drive_fault: std::vec![None; legs],
+                limit_rpm,
+                ..Stats::default()
+            },
         }
     }
 
@@ -133,6 +142,9 @@ impl<'g> Session<'g> {
             }
             if state.bus.drive.link() == Link::Running {
                 self.stats.enabled_at_us[i].get_or_insert(now_us);
+            }
+            if let Some(f) = state.bus.drive.fault() {
+                self.stats.first_drive_fault[i].get_or_insert_with(|| f.to_string());
             }
             let fault = match (state.bus.drive.fault(), out.supervisor.latched) {
                 (Some(f), _) => Some(f.to_string()),

@@ -4,8 +4,9 @@
 //! SocketCAN instead of the in-process bus, in real time. Once the runtime
 //! sends setpoints the world moves one tick per RPDO1, at once (as a drive
 //! applies its setpoint on reception, and as CANopen sensors sample on
-//! SYNC), so a command acts in the tick it was computed for; before that,
-//! and if the RPDOs stop, it runs on its own 5 ms deadlines. Run `exo-run` on
+//! SYNC), so a command acts in the tick it was computed for, however late
+//! the runtime's tick runs; before that, and once the RPDOs have stopped for
+//! 20 ticks, it runs on its own 5 ms deadlines. Run `exo-run` on
 //! the same interface to close the loop (the vcan VM test).
 
 use clap::Parser;
@@ -107,8 +108,10 @@ fn run(args: &Args) -> Result<(), String> {
             return Err(format!("the simulated plant diverged at {:.3} s", k as f64 * g.ts_s as f64));
         }
         k += 1;
-        // Slaved to the RPDOs, the own deadline only catches their absence.
-        deadline = if setpoint_arrived { now + period_ns * 3 / 2 } else { deadline + period_ns };
+        // Slaved to the RPDOs, the world waits for the runtime's late ticks
+        // (an emulated CPU wakes up to 30 ms late) and free-runs only when the
+        // RPDOs are gone for 20 ticks (the runtime stopped or died).
+        deadline = if setpoint_arrived { now + 20 * period_ns } else { deadline + period_ns };
         let mut out = Vec::new();
         nodes.transmit(&g, (now - start) / 1000, &scene.sense(k), &scene.p, &scene.s, &mut out);
         send(&mut port, &out)?;

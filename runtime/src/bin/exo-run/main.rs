@@ -150,7 +150,7 @@ fn run(args: &Args) -> Result<bool, String> {
     let start_ns = monotonic_ns();
     let end_us = args.seconds.map(|s| (s * 1e6) as u64);
     let mut k: u64 = 0;
-    let mut reported = vec![false; ports.len()];
+    let mut printed: Vec<Vec<String>> = vec![Vec::new(); ports.len()];
     loop {
         let deadline = start_ns + k * period_ns;
         sleep_until_ns(deadline);
@@ -158,10 +158,13 @@ fn run(args: &Args) -> Result<bool, String> {
         let late_us = woke.saturating_sub(deadline) / 1000;
         let now_us = (woke - start_ns) / 1000;
         session.tick(now_us, late_us, &mut ports, &mut logs).map_err(|e| format!("bus: {e}"))?;
-        for (i, fault) in session.stats.first_fault.iter().enumerate() {
-            if let (Some(f), false) = (fault, reported[i]) {
-                reported[i] = true;
-                println!("exo-run: leg {i} at {:.3} s: {f}", now_us as f64 * 1e-6);
+        // Each leg's first stop and first drive fault, once each, as they happen.
+        for (i, (fault, drive)) in session.stats.first_fault.iter().zip(&session.stats.first_drive_fault).enumerate() {
+            for f in [fault, drive].into_iter().flatten() {
+                if !printed[i].contains(f) {
+                    println!("exo-run: leg {i} at {:.3} s: {f}", now_us as f64 * 1e-6);
+                    printed[i].push(f.clone());
+                }
             }
         }
         if !session.stopping() {
@@ -187,9 +190,11 @@ fn run(args: &Args) -> Result<bool, String> {
     let bits_per_tick = s.bits as f64 / ticks;
     let load = bits_per_tick / (gains.ts_s as f64 * gains.can.bitrate as f64) * 100.0;
     let enabled: Vec<String> = s.enabled_at_us.iter().map(|e| e.map_or("no".into(), |t| format!("{:.3}s", t as f64 * 1e-6))).collect();
-    let faults: Vec<String> = s.first_fault.iter().map(|f| f.clone().unwrap_or_else(|| "none".into())).collect();
+    let described = |v: &[Option<String>]| {
+        v.iter().map(|f| f.clone().unwrap_or_else(|| "none".into())).collect::<Vec<_>>().join(" | ").replace(' ', "_")
+    };
     println!(
-        "exo-run: result legs={} ticks={} enabled={} frames_per_tick={:.1} bits_per_tick={:.0} bus_load_pct={:.1} max_rpm={} limit_rpm={} over_limit={} send_errors={} late_p99_le_us={} late_max_us={} overruns={} faults={}",
+        "exo-run: result legs={} ticks={} enabled={} frames_per_tick={:.1} bits_per_tick={:.0} bus_load_pct={:.1} max_rpm={} limit_rpm={} over_limit={} send_errors={} late_p99_le_us={} late_max_us={} overruns={} faults={} drive_faults={}",
         ports.len(),
         s.ticks,
         enabled.join(","),
@@ -200,10 +205,14 @@ fn run(args: &Args) -> Result<bool, String> {
         s.limit_rpm,
         s.over_limit,
         s.send_errors,
-        jitter.quantile_bound_us(0.99),
+        match jitter.quantile_bound_us(0.99) {
+            u64::MAX => format!("over_{}", exo_runtime::host::jitter::EDGES_US[exo_runtime::host::jitter::EDGES_US.len() - 2]),
+            b => b.to_string(),
+        },
         jitter.max_late_us,
         jitter.overruns,
-        faults.join(" | ").replace(' ', "_"),
+        described(&s.first_fault),
+        described(&s.first_drive_fault),
     );
     Ok(s.first_fault.iter().all(Option::is_none))
 }
