@@ -42,8 +42,10 @@ python3 -c "import can, cantools, canopen" 2>/dev/null || {
 }
 
 # The kernel: Debian's current linux-image, unpacked once.
-kpkg=$(apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-/ {print $2; exit}')
-[ -n "$kpkg" ] || { echo "vcan-vm: cannot find Debian's linux-image-amd64 package (apt-get update?)" >&2; exit 2; }
+kernel_package() { apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-/ {print $2; exit}'; }
+kpkg=$(kernel_package)
+if [ -z "$kpkg" ]; then $SUDO apt-get update -qq && kpkg=$(kernel_package); fi
+[ -n "$kpkg" ] || { echo "vcan-vm: cannot find Debian's linux-image-amd64 package in the apt lists" >&2; exit 2; }
 kver=${kpkg#linux-image-}
 if [ ! -f "$work/kernel/boot/vmlinuz-$kver" ]; then
   echo "vcan-vm: fetching $kpkg" >&2
