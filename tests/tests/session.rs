@@ -23,10 +23,21 @@ struct Wire {
     to_nodes: Vec<RawFrame>,
 }
 
-struct WirePort(Rc<RefCell<Wire>>);
+/// The runtime's end of the wire; `fail_reads` makes the next reads fail (the interface went down).
+struct WirePort(Rc<RefCell<Wire>>, u32);
+
+impl WirePort {
+    fn new(wire: &Rc<RefCell<Wire>>) -> Self {
+        Self(Rc::clone(wire), 0)
+    }
+}
 
 impl Port for WirePort {
     fn receive(&mut self) -> std::io::Result<Option<Received>> {
+        if self.1 > 0 {
+            self.1 -= 1;
+            return Err(std::io::Error::new(std::io::ErrorKind::NetworkDown, "Network is down"));
+        }
         Ok(self.0.borrow_mut().to_runtime.pop_front())
     }
     fn send(&mut self, f: &RawFrame) -> std::io::Result<()> {
@@ -38,12 +49,21 @@ impl Port for WirePort {
     }
 }
 
-/// A shared byte buffer for the logs.
-#[derive(Clone, Default)]
-struct Buffer(Rc<RefCell<Vec<u8>>>);
+/// A shared byte buffer for the logs, which fails ("disk full") past `capacity` bytes.
+#[derive(Clone)]
+struct Buffer(Rc<RefCell<Vec<u8>>>, usize);
+
+impl Default for Buffer {
+    fn default() -> Self {
+        Self(Rc::default(), usize::MAX)
+    }
+}
 
 impl Write for Buffer {
     fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        if self.0.borrow().len() + b.len() > self.1 {
+            return Err(std::io::Error::new(std::io::ErrorKind::StorageFull, "No space left on device"));
+        }
         self.0.borrow_mut().extend_from_slice(b);
         Ok(b.len())
     }
@@ -71,7 +91,7 @@ impl Bench {
         let scene = Scene::new(&g, &g, &setup);
         let nodes = WorldNodes::new(&g);
         let wire = Rc::new(RefCell::new(Wire::default()));
-        let ports = vec![WirePort(Rc::clone(&wire))];
+        let ports = vec![WirePort::new(&wire)];
         Self { g, scene, nodes, wire, ports, k: 0, tau_i: Vec::new() }
     }
 
@@ -91,7 +111,7 @@ impl Bench {
     /// within the tick.
     fn tick(&mut self, session: &mut Session, logs: &mut Logs) {
         self.begin();
-        session.tick(self.k as u64 * 5000, 0, &mut self.ports, logs).unwrap();
+        session.tick(self.k as u64 * 5000, 0, &mut self.ports, logs);
         if session.links()[0] == Link::Running {
             self.tau_i.push(self.scene.p.interaction_torque(&self.scene.s));
         }
@@ -161,7 +181,7 @@ fn the_session_enables_the_drive_walks_with_the_wearer_and_shuts_down_cleanly() 
     }
     assert_eq!(bench.nodes.epos.state, DriveState::SwitchOnDisabled, "after {ticks} ticks");
     assert_eq!(bench.nodes.epos.setpoint_rpm, 0);
-    session.release(bench.k as u64 * 5000, &mut bench.ports, &mut logs).unwrap();
+    session.release(bench.k as u64 * 5000, &mut bench.ports, &mut logs);
     for f in std::mem::take(&mut bench.wire.borrow_mut().to_nodes) {
         bench.nodes.receive(&f, &mut Vec::new());
     }
@@ -216,7 +236,7 @@ fn bus_off_reported_by_the_port_stops_the_leg_in_that_tick() {
     bench.run(&mut session, &mut logs, 5.0);
     assert_eq!(session.stats.first_fault[0], None);
     bench.wire.borrow_mut().to_runtime.push_back(Received::BusOff);
-    let legs = session.tick(bench.k as u64 * 5000, 0, &mut bench.ports, &mut logs).unwrap();
+    let legs = session.tick(bench.k as u64 * 5000, 0, &mut bench.ports, &mut logs);
     assert_eq!(legs[0].command, 0.0, "the safe command in the tick the bus-off arrives");
     assert_eq!(session.stats.first_fault[0].as_deref(), Some("the CAN controller is bus-off"));
 }
@@ -228,11 +248,11 @@ fn the_legs_are_independent_a_bus_off_on_one_leaves_the_other_walking() {
     let g = left.g.clone();
     let mut session = Session::new(&g, 2, ControllerKind::Markovian, false);
     let mut logs = Logs::none();
-    let mut ports = vec![WirePort(Rc::clone(&left.wire)), WirePort(Rc::clone(&right.wire))];
+    let mut ports = vec![WirePort::new(&left.wire), WirePort::new(&right.wire)];
     let step = |session: &mut Session, logs: &mut Logs, ports: &mut Vec<WirePort>, left: &mut Bench, right: &mut Bench| {
         left.begin();
         right.begin();
-        let legs = session.tick(left.k as u64 * 5000, 0, ports, logs).unwrap();
+        let legs = session.tick(left.k as u64 * 5000, 0, ports, logs);
         left.end();
         right.end();
         legs
@@ -252,4 +272,24 @@ fn the_legs_are_independent_a_bus_off_on_one_leaves_the_other_walking() {
     assert_eq!(session.stats.first_fault[1].as_deref(), Some("the CAN controller is bus-off"));
     assert!(left_commands.iter().any(|&c| c > 1.0), "the left leg's controller keeps commanding");
     assert_eq!(session.links()[0], Link::Running);
+}
+
+#[test]
+fn a_failing_interface_is_that_legs_bus_off_and_a_full_disk_only_closes_the_log() {
+    let mut bench = Bench::new();
+    let g = bench.g.clone();
+    let full = Buffer(Rc::default(), 100_000);
+    let mut logs = Logs::new(Some(Box::new(full.clone())), None, 0).unwrap();
+    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    bench.run(&mut session, &mut logs, 5.0);
+    assert_eq!(session.stats.first_fault[0], None, "the controller ran on after the log filled up");
+    assert_eq!(logs.failures.len(), 1, "{:?}", logs.failures);
+    assert!(logs.failures[0].contains("candump") && logs.failures[0].contains("No space left"));
+    assert!(full.0.borrow().len() <= 100_000);
+    // The interface goes down: the leg's drive is unreachable, the command 0 at once.
+    bench.ports[0].1 = 1;
+    let legs = session.tick(bench.k as u64 * 5000, 0, &mut bench.ports, &mut logs);
+    assert_eq!(legs[0].command, 0.0);
+    assert_eq!(session.stats.receive_errors, vec![1]);
+    assert_eq!(session.stats.first_drive_fault[0].as_deref(), Some("sim0: Network is down"));
 }

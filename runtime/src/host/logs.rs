@@ -9,6 +9,8 @@ use crate::supervisor::State;
 use crate::tick::LegOutputs;
 use std::boxed::Box;
 use std::io::{self, Write};
+use std::string::String;
+use std::vec::Vec;
 
 /// Telemetry columns, in order (units in the names):
 /// `t_s` tick time since start; `late_us` how late the loop woke;
@@ -20,17 +22,36 @@ use std::io::{self, Write};
 /// `sent_rpm` the setpoint the RPDO carried (0 when not running).
 pub const TELEMETRY_HEADER: &str = "t_s,late_us,leg,supervisor,reason,drive_link,drive_state,phase,knee_angle_rad,knee_velocity_rad_s,tau_i_nm,tau_r_nm,tau_r_desired_nm,motor_velocity_rad_s,command_rad_s,sent_rpm";
 
-/// Where the logs go; either may be off.
+/// Where the logs go; either may be off. A log that fails to write (a full
+/// disk) is closed with a message and the session runs on: losing a log
+/// must not stop the controller mid-stride.
 pub struct Logs {
     candump: Option<Box<dyn Write>>,
     telemetry: Option<Box<dyn Write>>,
     /// Wall-clock time of the session's start [µs since the epoch], for candump stamps.
     epoch_us: u64,
+    /// Why a log was closed, for the summary.
+    pub failures: Vec<String>,
+}
+
+/// Write with `write`; on an error close the log and keep the reason.
+fn write_or_close(
+    log: &mut Option<Box<dyn Write>>,
+    what: &str,
+    failures: &mut Vec<String>,
+    write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
+) {
+    if let Some(w) = log.as_mut() {
+        if let Err(e) = write(w.as_mut()) {
+            failures.push(std::format!("the {what} log stopped: {e}"));
+            *log = None;
+        }
+    }
 }
 
 impl Logs {
     pub fn new(candump: Option<Box<dyn Write>>, telemetry: Option<Box<dyn Write>>, epoch_us: u64) -> io::Result<Self> {
-        let mut logs = Self { candump, telemetry, epoch_us };
+        let mut logs = Self { candump, telemetry, epoch_us, failures: Vec::new() };
         if let Some(t) = logs.telemetry.as_mut() {
             writeln!(t, "{TELEMETRY_HEADER}")?;
         }
@@ -39,20 +60,20 @@ impl Logs {
 
     /// No logs.
     pub fn none() -> Self {
-        Self { candump: None, telemetry: None, epoch_us: 0 }
+        Self { candump: None, telemetry: None, epoch_us: 0, failures: Vec::new() }
     }
 
     /// One frame, at `now_us` after the start.
-    pub fn frame(&mut self, now_us: u64, iface: &str, f: &RawFrame) -> io::Result<()> {
-        if let Some(out) = self.candump.as_mut() {
-            writeln!(out, "{}", candump_line(self.epoch_us + now_us, iface, f))?;
-        }
-        Ok(())
+    pub fn frame(&mut self, now_us: u64, iface: &str, f: &RawFrame) {
+        let line = candump_line(self.epoch_us + now_us, iface, f);
+        write_or_close(&mut self.candump, "candump", &mut self.failures, |w| writeln!(w, "{line}"));
     }
 
     /// One leg's tick.
-    pub fn telemetry(&mut self, now_us: u64, late_us: u64, leg: usize, out: &LegOutputs, drive: &Drive, sent_rpm: i32) -> io::Result<()> {
-        let Some(w) = self.telemetry.as_mut() else { return Ok(()) };
+    pub fn telemetry(&mut self, now_us: u64, late_us: u64, leg: usize, out: &LegOutputs, drive: &Drive, sent_rpm: i32) {
+        if self.telemetry.is_none() {
+            return;
+        }
         let t = &out.telemetry;
         let reason = out.supervisor.latched.map(|r| std::format!("{r:?}")).unwrap_or_default();
         let link = match drive.link() {
@@ -69,8 +90,7 @@ impl Logs {
             State::SafeStop => "safe-stop",
             State::Fault => "fault",
         };
-        writeln!(
-            w,
+        let row = std::format!(
             "{:.3},{late_us},{leg},{state},{reason},{link},{:?},{},{:.5},{:.5},{:.4},{:.4},{:.4},{:.3},{:.3},{sent_rpm}",
             now_us as f64 * 1e-6,
             drive.state(),
@@ -82,14 +102,13 @@ impl Logs {
             t.control.tau_r_desired,
             t.measured.motor_velocity,
             out.command,
-        )
+        );
+        write_or_close(&mut self.telemetry, "telemetry", &mut self.failures, |w| writeln!(w, "{row}"));
     }
 
-    pub fn flush(&mut self) -> io::Result<()> {
-        for w in [self.candump.as_mut(), self.telemetry.as_mut()].into_iter().flatten() {
-            w.flush()?;
-        }
-        Ok(())
+    pub fn flush(&mut self) {
+        write_or_close(&mut self.candump, "candump", &mut self.failures, |w| w.flush());
+        write_or_close(&mut self.telemetry, "telemetry", &mut self.failures, |w| w.flush());
     }
 }
 

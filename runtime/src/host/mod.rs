@@ -64,6 +64,8 @@ pub struct Stats {
     pub first_drive_fault: Vec<Option<String>>,
     /// Send errors (a full queue, a controller off the bus).
     pub send_errors: u64,
+    /// Receive errors of each port (the interface went down); one is a bus-off for its leg.
+    pub receive_errors: Vec<u64>,
 }
 
 /// One leg's controller and its bus.
@@ -95,6 +97,7 @@ impl<'g> Session<'g> {
                 enabled_at_us: std::vec![None; legs],
                 first_fault: std::vec![None; legs],
                 first_drive_fault: std::vec![None; legs],
+                receive_errors: std::vec![0; legs],
                 limit_rpm,
                 ..Stats::default()
             },
@@ -103,21 +106,30 @@ impl<'g> Session<'g> {
 
     /// One tick at `now_us` (monotonic, from the session's start): take what
     /// each port received, run each leg's tick, send its frames. `late_us`
-    /// (how late the loop woke) goes to the telemetry.
-    pub fn tick<P: Port>(&mut self, now_us: u64, late_us: u64, ports: &mut [P], logs: &mut Logs) -> io::Result<Vec<LegOutputs>> {
+    /// (how late the loop woke) goes to the telemetry. Nothing here stops
+    /// the loop: a port that fails to read is that leg's bus-off, a send
+    /// error is counted, a log that fails is closed.
+    pub fn tick<P: Port>(&mut self, now_us: u64, late_us: u64, ports: &mut [P], logs: &mut Logs) -> Vec<LegOutputs> {
         self.stats.ticks += 1;
         let enable = !self.dry_run && self.stopping_since.is_none();
         let mut outputs = Vec::with_capacity(self.legs.len());
         for (i, (state, port)) in self.legs.iter_mut().zip(ports.iter_mut()).enumerate() {
-            while let Some(r) = port.receive()? {
-                match r {
-                    Received::Frame(f) => {
+            loop {
+                match port.receive() {
+                    Ok(Some(Received::Frame(f))) => {
                         self.stats.frames_in += 1;
                         self.stats.bits += 47 + 8 * f.len as u64;
-                        logs.frame(now_us, port.name(), &f)?;
+                        logs.frame(now_us, port.name(), &f);
                         state.bus.receive(now_us, &f);
                     }
-                    Received::BusOff => state.bus.bus_off(),
+                    Ok(Some(Received::BusOff)) => state.bus.bus_off(),
+                    Ok(None) => break,
+                    Err(e) => {
+                        self.stats.receive_errors[i] += 1;
+                        self.stats.first_drive_fault[i].get_or_insert_with(|| std::format!("{}: {e}", port.name()));
+                        state.bus.bus_off();
+                        break;
+                    }
                 }
             }
             let inputs = state.bus.take_inputs(now_us);
@@ -135,7 +147,7 @@ impl<'g> Session<'g> {
                     Ok(()) => {
                         self.stats.frames_out += 1;
                         self.stats.bits += 47 + 8 * f.len as u64;
-                        logs.frame(now_us, port.name(), f)?;
+                        logs.frame(now_us, port.name(), f);
                     }
                     Err(_) => self.stats.send_errors += 1,
                 }
@@ -157,10 +169,10 @@ impl<'g> Session<'g> {
             if let Some(f) = fault {
                 self.stats.first_fault[i].get_or_insert(f);
             }
-            logs.telemetry(now_us, late_us, i, &out, &state.bus.drive, sent_rpm)?;
+            logs.telemetry(now_us, late_us, i, &out, &state.bus.drive, sent_rpm);
             outputs.push(out);
         }
-        Ok(outputs)
+        outputs
     }
 
     /// Begin the shutdown: from the next tick every drive is quick-stopped, then disabled.
@@ -184,13 +196,14 @@ impl<'g> Session<'g> {
 
     /// The last frames: NMT reset communication to every drive (its
     /// heartbeat consumer off, so it does not fault once the runtime is gone).
-    pub fn release<P: Port>(&mut self, now_us: u64, ports: &mut [P], logs: &mut Logs) -> io::Result<()> {
+    pub fn release<P: Port>(&mut self, now_us: u64, ports: &mut [P], logs: &mut Logs) {
         for (state, port) in self.legs.iter().zip(ports.iter_mut()) {
             let f = state.bus.drive.release();
-            port.send(&f)?;
-            logs.frame(now_us, port.name(), &f)?;
+            match port.send(&f) {
+                Ok(()) => logs.frame(now_us, port.name(), &f),
+                Err(_) => self.stats.send_errors += 1,
+            }
         }
-        Ok(())
     }
 
     /// Each leg's drive link.

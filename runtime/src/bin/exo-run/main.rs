@@ -157,7 +157,10 @@ fn run(args: &Args) -> Result<bool, String> {
         let woke = monotonic_ns();
         let late_us = woke.saturating_sub(deadline) / 1000;
         let now_us = (woke - start_ns) / 1000;
-        session.tick(now_us, late_us, &mut ports, &mut logs).map_err(|e| format!("bus: {e}"))?;
+        session.tick(now_us, late_us, &mut ports, &mut logs);
+        for f in logs.failures.drain(..) {
+            eprintln!("exo-run: {f}; the run goes on");
+        }
         // Each leg's first stop and first drive fault, once each, as they happen.
         for (i, (fault, drive)) in session.stats.first_fault.iter().zip(&session.stats.first_drive_fault).enumerate() {
             for f in [fault, drive].into_iter().flatten() {
@@ -175,7 +178,7 @@ fn run(args: &Args) -> Result<bool, String> {
                 session.begin_shutdown(now_us);
             }
         } else if session.shutdown_done(now_us) {
-            session.release(now_us, &mut ports, &mut logs).map_err(|e| format!("bus: {e}"))?;
+            session.release(now_us, &mut ports, &mut logs);
             break;
         }
         let work_us = (monotonic_ns() - woke) / 1000;
@@ -183,7 +186,10 @@ fn run(args: &Args) -> Result<bool, String> {
         // Keep the absolute schedule; after an overrun skip the deadlines already past.
         k = ((monotonic_ns() - start_ns) / period_ns + 1).max(k + 1);
     }
-    logs.flush().map_err(|e| format!("cannot write the logs: {e}"))?;
+    logs.flush();
+    for f in logs.failures.drain(..) {
+        eprintln!("exo-run: {f}");
+    }
     println!("{jitter}");
     let s = &session.stats;
     let ticks = s.ticks.max(1) as f64;
@@ -194,7 +200,7 @@ fn run(args: &Args) -> Result<bool, String> {
         v.iter().map(|f| f.clone().unwrap_or_else(|| "none".into())).collect::<Vec<_>>().join(" | ").replace(' ', "_")
     };
     println!(
-        "exo-run: result legs={} ticks={} enabled={} frames_per_tick={:.1} bits_per_tick={:.0} bus_load_pct={:.1} max_rpm={} limit_rpm={} over_limit={} send_errors={} late_p99_le_us={} late_max_us={} overruns={} faults={} drive_faults={}",
+        "exo-run: result legs={} ticks={} enabled={} frames_per_tick={:.1} bits_per_tick={:.0} bus_load_pct={:.1} max_rpm={} limit_rpm={} over_limit={} send_errors={} receive_errors={} late_p99_le_us={} late_max_us={} overruns={} faults={} drive_faults={}",
         ports.len(),
         s.ticks,
         enabled.join(","),
@@ -205,6 +211,7 @@ fn run(args: &Args) -> Result<bool, String> {
         s.limit_rpm,
         s.over_limit,
         s.send_errors,
+        s.receive_errors.iter().sum::<u64>(),
         match jitter.quantile_bound_us(0.99) {
             u64::MAX => format!("over_{}", exo_runtime::host::jitter::EDGES_US[exo_runtime::host::jitter::EDGES_US.len() - 2]),
             b => b.to_string(),
