@@ -11,7 +11,7 @@
 //! With feature `std`, [`host`] is the shell `exo-run` drives (ports, logs,
 //! loop timing); with `socketcan`, `exo-run` itself.
 #![cfg_attr(not(feature = "std"), no_std)]
-// The core has no unsafe code; only the Linux shell (`host::linux`, three
+// The core has no unsafe code; only the Linux shell (`host::linux`, four
 // libc calls) opts in.
 #![cfg_attr(not(feature = "socketcan"), forbid(unsafe_code))]
 #![cfg_attr(feature = "socketcan", deny(unsafe_code))]

@@ -1,6 +1,6 @@
 //! Linux only (feature `socketcan`): a SocketCAN [`Port`], the monotonic
 //! clock with absolute-time sleeps, and the real-time set-up (SCHED_FIFO,
-//! mlockall). The only unsafe code of the crate: three libc calls, each
+//! mlockall). The only unsafe code of the crate: four libc calls, each
 //! with the arguments the man page asks for.
 #![allow(unsafe_code)]
 
