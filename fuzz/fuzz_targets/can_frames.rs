@@ -25,6 +25,7 @@ fuzz_target!(|input: (Vec<(u16, u8, [u8; 8])>, u8, f32)| {
         }
         let _ = canopen::tpdo1(&f, node);
         let _ = canopen::tpdo2(&f, node);
+        let _ = canopen::rpdo1_decode(&f, node);
         if let Some(canopen::SdoReply::Abort { code, .. }) = canopen::sdo_reply(&f, node) {
             let _ = canopen::abort_name(code);
         }
@@ -37,8 +38,7 @@ fuzz_target!(|input: (Vec<(u16, u8, [u8; 8])>, u8, f32)| {
         if k % 5 == 4 {
             let _ = bus.take_inputs(now);
             bus.transmit(now, command, true, &mut out);
-            for o in out.iter().filter(|o| o.id == canopen::COB_RPDO1 + gains.can.epos_node_id as u16) {
-                let rpm = i32::from_le_bytes([o.data[2], o.data[3], o.data[4], o.data[5]]);
+            for (_, rpm) in out.iter().filter_map(|o| canopen::rpdo1_decode(o, gains.can.epos_node_id)) {
                 assert!(rpm.unsigned_abs() <= limit, "setpoint {rpm} rpm beyond {limit}");
             }
             if let Some(fault) = bus.drive.fault() {

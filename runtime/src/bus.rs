@@ -16,7 +16,6 @@ use heapless::Vec;
 pub struct LegBus {
     pub drive: Drive,
     can: CanConfig,
-    max_motor_rad_s: f32,
     imus: [ImuAssembler; IMUS],
     /// What arrived since the last [`LegBus::take_inputs`].
     pending: LegInputs,
@@ -30,7 +29,6 @@ impl LegBus {
         Self {
             drive: Drive::new(&g.can, g.limits.max_motor_velocity_rad_s),
             can: g.can,
-            max_motor_rad_s: g.limits.max_motor_velocity_rad_s,
             imus: [ImuAssembler::default(); IMUS],
             pending: LegInputs::default(),
             link: None,
@@ -87,6 +85,6 @@ impl LegBus {
     /// This tick's frames for `command` [rad/s at the motor]; `enable` false
     /// holds the drive disabled (or quick-stops it).
     pub fn transmit(&mut self, now_us: u64, command: f32, enable: bool, out: &mut Vec<RawFrame, FRAMES_PER_TICK>) {
-        self.drive.tick(now_us, command, self.max_motor_rad_s, enable, out);
+        self.drive.tick(now_us, command, enable, out);
     }
 }

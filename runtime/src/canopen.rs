@@ -34,6 +34,12 @@ impl RawFrame {
         &self.data[..(self.len as usize).min(8)]
     }
 
+    /// Bits on the wire without stuffing: 47 of frame overhead (classic
+    /// CAN, 11-bit id) plus 8 per data byte.
+    pub fn wire_bits(&self) -> u64 {
+        47 + 8 * self.bytes().len() as u64
+    }
+
     /// Into any `embedded_can` frame type.
     pub fn to_frame<F: Frame>(&self) -> Option<F> {
         F::new(StandardId::new(self.id)?, self.bytes())
@@ -234,10 +240,20 @@ pub fn rpdo1(node: u8, controlword: u16, setpoint_rpm: i32) -> RawFrame {
     RawFrame { id: COB_RPDO1 + node as u16, len: 6, data: d }
 }
 
+/// A 6-byte PDO of `id` carrying a u16 then an i32 (RPDO1 and TPDO1).
+fn word_and_long(f: &RawFrame, id: u16) -> Option<(u16, i32)> {
+    (f.id == id && f.len == 6)
+        .then(|| (u16::from_le_bytes([f.data[0], f.data[1]]), i32::from_le_bytes([f.data[2], f.data[3], f.data[4], f.data[5]])))
+}
+
+/// RPDO1 of `node` decoded: (controlword, setpoint [rpm]).
+pub fn rpdo1_decode(f: &RawFrame, node: u8) -> Option<(u16, i32)> {
+    word_and_long(f, COB_RPDO1 + node as u16)
+}
+
 /// TPDO1 of `node`: (statusword, position actual [counts]).
 pub fn tpdo1(f: &RawFrame, node: u8) -> Option<(u16, i32)> {
-    (f.id == COB_TPDO1 + node as u16 && f.len == 6)
-        .then(|| (u16::from_le_bytes([f.data[0], f.data[1]]), i32::from_le_bytes([f.data[2], f.data[3], f.data[4], f.data[5]])))
+    word_and_long(f, COB_TPDO1 + node as u16)
 }
 
 /// TPDO2 of `node`: velocity actual [rpm].
@@ -407,6 +423,11 @@ mod tests {
         assert_eq!(rpdo1(1, CW_ENABLE_OPERATION, 1000), RawFrame::new(0x201, &[0x0F, 0x00, 0xE8, 0x03, 0x00, 0x00]).unwrap());
         // −1 rpm is 0xFFFFFFFF.
         assert_eq!(rpdo1(1, CW_ENABLE_OPERATION, -1).bytes()[2..6], [0xFF; 4]);
+        assert_eq!(rpdo1_decode(&rpdo1(1, CW_QUICK_STOP, -250), 1), Some((CW_QUICK_STOP, -250)));
+        assert_eq!(rpdo1_decode(&rpdo1(1, CW_QUICK_STOP, -250), 2), None, "another node's");
+        // 6 data bytes: 47 + 48 bits.
+        assert_eq!(rpdo1(1, 0, 0).wire_bits(), 95);
+        assert_eq!(sync().wire_bits(), 47);
         let t1 = RawFrame::new(0x181, &[0x37, 0x02, 0x10, 0x27, 0x00, 0x00]).unwrap();
         assert_eq!(tpdo1(&t1, 1), Some((0x0237, 10_000)));
         let t2 = RawFrame::new(0x281, &[0x18, 0xFC, 0xFF, 0xFF]).unwrap();

@@ -160,6 +160,8 @@ pub struct Drive {
     steps: [SdoStep; STARTUP_STEPS],
     heartbeat_timeout_us: u64,
     producer_period_us: u64,
+    /// Setpoints are clamped to this [rad/s at the motor] (and 0x607F set to it).
+    max_rad_s: f32,
     link: Link,
     last_heartbeat_us: Option<u64>,
     last_produced_us: Option<u64>,
@@ -181,6 +183,7 @@ impl Drive {
             steps: startup(can, max_rpm),
             heartbeat_timeout_us: can.heartbeat_timeout_ms as u64 * 1000,
             producer_period_us: producer_period_ms(can.heartbeat_timeout_ms) as u64 * 1000,
+            max_rad_s: max_motor_rad_s,
             link: Link::Boot { since_us: None },
             last_heartbeat_us: None,
             last_produced_us: None,
@@ -277,11 +280,11 @@ impl Drive {
     }
 
     /// The frames of this tick: the runtime's heartbeat, start-up traffic, or
-    /// SYNC + RPDO1 with `command` [rad/s at the motor] clamped to `max_rad_s`
-    /// (zero unless running and `enable`). Also checks the heartbeat, SDO,
+    /// SYNC + RPDO1 with `command` [rad/s at the motor] clamped to the
+    /// drive's limit (zero unless running and `enable`). Also checks the heartbeat, SDO,
     /// boot-up and enable deadlines. With `enable` false a running drive is
     /// quick-stopped, then disabled.
-    pub fn tick(&mut self, now_us: u64, command: f32, max_rad_s: f32, enable: bool, out: &mut Vec<RawFrame, FRAMES_PER_TICK>) {
+    pub fn tick(&mut self, now_us: u64, command: f32, enable: bool, out: &mut Vec<RawFrame, FRAMES_PER_TICK>) {
         out.clear();
         if self.last_produced_us.is_none_or(|t| now_us.saturating_sub(t) >= self.producer_period_us) {
             self.last_produced_us = Some(now_us);
@@ -348,7 +351,7 @@ impl Drive {
                 };
                 self.controlword = canopen::next_controlword(state, enable, self.controlword);
                 let running = self.link == Link::Running && enable;
-                let rpm = if running { canopen::rpm_setpoint(command, max_rad_s) } else { 0 };
+                let rpm = if running { canopen::rpm_setpoint(command, self.max_rad_s) } else { 0 };
                 let _ = out.push(canopen::sync());
                 let _ = out.push(canopen::rpdo1(self.node, self.controlword, rpm));
             }

@@ -20,14 +20,14 @@ use std::f64::consts::PI;
 pub struct Traffic {
     pub ticks: u64,
     pub frames: u64,
-    /// Bits on the wire without stuffing: 47 + 8 per data byte (classic CAN, 11-bit id).
+    /// Bits on the wire without stuffing ([`RawFrame::wire_bits`]).
     pub bits: u64,
 }
 
 impl Traffic {
     pub fn count(&mut self, f: &RawFrame) {
         self.frames += 1;
-        self.bits += 47 + 8 * f.len as u64;
+        self.bits += f.wire_bits();
     }
 }
 

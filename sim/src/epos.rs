@@ -360,7 +360,7 @@ mod tests {
             for f in bus.drain(..) {
                 drive.receive(now, &f);
             }
-            drive.tick(now, command, 600.0, true, &mut out);
+            drive.tick(now, command, true, &mut out);
             for f in out.iter().filter(|f| deliver(f)) {
                 epos.receive(f, &mut bus);
             }
@@ -490,11 +490,11 @@ mod tests {
         // An SDO abort: a node answering for id 2 that refuses every write.
         let mut drive = Drive::new(&can(2, DriveMode::EposVelocity), 600.0);
         let mut out = heapless::Vec::new();
-        drive.tick(0, 0.0, 600.0, true, &mut out);
+        drive.tick(0, 0.0, true, &mut out);
         assert_eq!(out.iter().map(|f| f.id).collect::<Vec<_>>(), [0x77F, 0x000], "the runtime's heartbeat and the NMT reset");
         assert_eq!(out[1].bytes(), &[0x82, 0x02], "reset communication of node 2");
         drive.receive(1000, &RawFrame::new(0x702, &[0x00]).unwrap());
-        drive.tick(5000, 0.0, 600.0, true, &mut out);
+        drive.tick(5000, 0.0, true, &mut out);
         assert_eq!(out[0].bytes(), &[0x40, 0x00, 0x10, 0, 0, 0, 0, 0], "first the device type is read");
         let abort = RawFrame::new(0x582, &[0x80, 0x00, 0x10, 0, 0x00, 0x00, 0x02, 0x06]).unwrap();
         drive.receive(10_000, &abort);
@@ -518,10 +518,10 @@ mod tests {
         // Nobody at the id: no boot-up within 2 s.
         let mut drive = Drive::new(&can(1, DriveMode::EposVelocity), 600.0);
         for k in 0..=400 {
-            drive.tick(k * 5000, 0.0, 600.0, true, &mut out);
+            drive.tick(k * 5000, 0.0, true, &mut out);
         }
         assert_eq!(drive.link(), Link::Boot { since_us: Some(0) }, "2 s not yet over");
-        drive.tick(2_005_000, 0.0, 600.0, true, &mut out);
+        drive.tick(2_005_000, 0.0, true, &mut out);
         assert_eq!(drive.link(), Link::Faulted(DriveFault::NoBootUp));
     }
 
@@ -560,7 +560,7 @@ mod tests {
         drive.bus_off();
         assert_eq!(drive.fault(), Some(DriveFault::BusOff));
         let mut out = heapless::Vec::new();
-        drive.tick(1_000_000, 50.0, 600.0, true, &mut out);
+        drive.tick(1_000_000, 50.0, true, &mut out);
         let rpdo = out.iter().find(|f| f.id == 0x201).unwrap();
         assert_eq!(&rpdo.bytes()[2..6], &[0; 4], "zero setpoint");
         assert_eq!(u16::from_le_bytes([rpdo.data[0], rpdo.data[1]]), canopen::CW_QUICK_STOP);

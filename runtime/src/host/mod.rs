@@ -48,7 +48,7 @@ pub struct Stats {
     pub ticks: u64,
     pub frames_in: u64,
     pub frames_out: u64,
-    /// Bits on the wire both ways without stuffing (47 + 8 per data byte).
+    /// Bits on the wire both ways without stuffing ([`RawFrame::wire_bits`]).
     pub bits: u64,
     /// First time each leg's drive was in operation enabled [µs].
     pub enabled_at_us: Vec<Option<u64>>,
@@ -118,7 +118,7 @@ impl<'g> Session<'g> {
                 match port.receive() {
                     Ok(Some(Received::Frame(f))) => {
                         self.stats.frames_in += 1;
-                        self.stats.bits += 47 + 8 * f.len as u64;
+                        self.stats.bits += f.wire_bits();
                         logs.frame(now_us, port.name(), &f);
                         state.bus.receive(now_us, &f);
                     }
@@ -138,15 +138,15 @@ impl<'g> Session<'g> {
             state.bus.transmit(now_us, out.command, enable, &mut frames);
             let mut sent_rpm = 0;
             for f in &frames {
-                if f.id == canopen::COB_RPDO1 + state.bus.drive.node as u16 && f.len == 6 {
-                    sent_rpm = i32::from_le_bytes([f.data[2], f.data[3], f.data[4], f.data[5]]);
+                if let Some((_, rpm)) = canopen::rpdo1_decode(f, state.bus.drive.node) {
+                    sent_rpm = rpm;
                     self.stats.max_sent_rpm = self.stats.max_sent_rpm.max(sent_rpm.unsigned_abs());
                     self.stats.over_limit += (sent_rpm.unsigned_abs() > self.stats.limit_rpm) as u64;
                 }
                 match port.send(f) {
                     Ok(()) => {
                         self.stats.frames_out += 1;
-                        self.stats.bits += 47 + 8 * f.len as u64;
+                        self.stats.bits += f.wire_bits();
                         logs.frame(now_us, port.name(), f);
                     }
                     Err(_) => self.stats.send_errors += 1,
@@ -155,19 +155,19 @@ impl<'g> Session<'g> {
             if state.bus.drive.link() == Link::Running {
                 self.stats.enabled_at_us[i].get_or_insert(now_us);
             }
-            if let Some(f) = state.bus.drive.fault() {
-                self.stats.first_drive_fault[i].get_or_insert_with(|| f.to_string());
+            // Described once, when first seen: no text is made per tick.
+            let drive_fault = state.bus.drive.fault();
+            if let (Some(f), None) = (drive_fault, &self.stats.first_drive_fault[i]) {
+                self.stats.first_drive_fault[i] = Some(f.to_string());
             }
-            let fault = match (state.bus.drive.fault(), out.supervisor.latched) {
-                (Some(f), _) => Some(f.to_string()),
+            if self.stats.first_fault[i].is_none() {
                 // In init the supervisor also names what it waits for: only a latched stop counts.
-                (None, Some(reason)) if matches!(out.supervisor.state, State::SafeStop | State::Fault) => {
-                    Some(std::format!("supervisor: {reason:?}"))
-                }
-                _ => None,
-            };
-            if let Some(f) = fault {
-                self.stats.first_fault[i].get_or_insert(f);
+                let stopped = matches!(out.supervisor.state, State::SafeStop | State::Fault);
+                self.stats.first_fault[i] = match (drive_fault, out.supervisor.latched) {
+                    (Some(f), _) => Some(f.to_string()),
+                    (None, Some(reason)) if stopped => Some(std::format!("supervisor: {reason:?}")),
+                    _ => None,
+                };
             }
             logs.telemetry(now_us, late_us, i, &out, &state.bus.drive, sent_rpm);
             outputs.push(out);
