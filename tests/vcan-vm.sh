@@ -16,13 +16,15 @@
 #      by then): exo-run must latch it on that leg and exit 1.
 # The host checks the result lines (drive enabled, frames per tick, every
 # setpoint within the limit, loop timing) and decodes the candump log with
-# python-can, cantools and canopen (tests/candump_check.py).
+# python-can, cantools and canopen (tests/candump_check.py), and exo-run's
+# MCAP log of run 1 with mcap.dev's reader against the same candump
+# (tests/mcap_check.py).
 #
 #   tests/vcan-vm.sh            # needs root or sudo for apt-get the first time
 #
 # Downloads (cached in target/vcan-vm): the linux-image package of the
 # running Debian release. Installs when missing: qemu-system-x86,
-# busybox-static, cpio; pip: python-can, cantools, canopen.
+# busybox-static, cpio; pip: python-can, cantools, canopen, mcap, jsonschema.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
@@ -41,9 +43,10 @@ if ((${#need[@]})); then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
 fi
-python3 -c "import can, cantools, canopen" 2>/dev/null || {
-  echo "vcan-vm: installing python-can, cantools, canopen (PyPI) for the candump check" >&2
-  python3 -m pip install -q --break-system-packages python-can cantools canopen 2>/dev/null || python3 -m pip install -q python-can cantools canopen
+python3 -c "import can, cantools, canopen, mcap, jsonschema" 2>/dev/null || {
+  echo "vcan-vm: installing python-can, cantools, canopen, mcap, jsonschema (PyPI) for the candump and MCAP checks" >&2
+  pkgs="python-can cantools canopen mcap jsonschema"
+  python3 -m pip install -q --break-system-packages $pkgs 2>/dev/null || python3 -m pip install -q $pkgs
 }
 
 # The kernel: Debian's current linux-image, unpacked once.
@@ -72,7 +75,7 @@ done
 rd=$work/initramfs
 rm -rf "$rd" && mkdir -p "$rd"/{bin,dev,proc,sys,tmp,lib/modules,data}
 cp /bin/busybox "$rd/bin/"
-for a in sh mount insmod sleep kill cat echo poweroff wc grep mkdir; do ln -s busybox "$rd/bin/$a"; done
+for a in sh mount insmod sleep kill cat echo poweroff wc grep mkdir gzip base64; do ln -s busybox "$rd/bin/$a"; done
 mods=$work/kernel/lib/modules/$kver/kernel
 for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko; do
   cp "$mods/$m" "$rd/lib/modules/"
@@ -110,7 +113,7 @@ sed 's/^/run0: /' /tmp/run0.txt
 exo-nodes /data/paper-physical.signed.gains --iface vcan0 --seconds 22 > /tmp/nodes1.txt 2>&1 &
 nodes=$!
 : > /tmp/run1.txt
-operator /tmp/run1.txt 1 | exo-run /data/paper-physical.signed.gains $trust --iface vcan0 --candump /tmp/run1.log --telemetry /tmp/run1.csv > /tmp/run1.txt 2>&1 &
+operator /tmp/run1.txt 1 | exo-run /data/paper-physical.signed.gains $trust --iface vcan0 --candump /tmp/run1.log --telemetry /tmp/run1.csv --mcap /tmp/run1.mcap > /tmp/run1.txt 2>&1 &
 run=$!
 wait_for /tmp/run1.txt ': running'
 sleep 4
@@ -120,6 +123,7 @@ wait $nodes
 cat /tmp/run1.txt /tmp/nodes1.txt
 echo "VM: telemetry rows $(wc -l < /tmp/run1.csv)"
 echo "VM: candump begin"; cat /tmp/run1.log; echo "VM: candump end"
+echo "VM: mcap begin"; gzip -c /tmp/run1.mcap | base64; echo "VM: mcap end"
 # 2. Both legs; bus-off on the right leg's bus at 16 s (armed by then).
 exo-nodes /data/paper-physical.signed.gains --iface vcan0 --seconds 19 --seed 1 > /tmp/nodes2l.txt 2>&1 &
 left=$!
@@ -149,7 +153,8 @@ echo "vcan-vm: VM ran $(($(date +%s) - start)) s" >&2
 tr -d '\r' < "$work/console.txt" > "$work/console.clean.txt"
 out=$work/console.clean.txt
 sed -n '/VM: candump begin$/,/VM: candump end$/p' "$out" | sed '1d;$d' > "$work/run1.candump.log"
-grep -v '^(' "$out" | grep -E '^(VM|exo-|  |loop jitter|run0|run2)' | grep -v '^VM: candump' || true
+sed -n '/VM: mcap begin$/,/VM: mcap end$/p' "$out" | sed '1d;$d' | base64 -d | gunzip > "$work/run1.mcap" || true
+grep -v '^(' "$out" | grep -E '^(VM|exo-|  |loop jitter|run0|run2)' | grep -v '^VM: \(candump\|mcap\)' || true
 
 fail() { echo "vcan-vm: FAIL: $*" >&2; exit 1; }
 grep -q 'VM: done' "$out" || fail "the VM did not finish (see $out)"
@@ -180,4 +185,6 @@ grep -q 'VM: run2 exit 1' "$out" || fail "run 2: exo-run did not report the bus-
 [[ $(field "$r2" faults) == none_\|_* ]] || echo "vcan-vm: note: run 2 left leg: $(field "$r2" faults | sed 's/_|_.*//')" >&2
 [ "$(field "$r2" over_limit)" = 0 ] || fail "run 2: setpoints beyond the limit"
 python3 tests/candump_check.py "$work/run1.candump.log"
+[ -s "$work/run1.mcap" ] || fail "run 1: no MCAP log came out of the VM"
+python3 tests/mcap_check.py "$work/run1.mcap" --candump "$work/run1.candump.log"
 echo "vcan-vm: pass — $r1"

@@ -156,6 +156,10 @@ struct SimArgs {
     /// (DBC sensor frames, a simulated EPOS over CANopen) and report the bus load.
     #[arg(long)]
     bus: bool,
+    /// Also write the Markovian run of the first subject as MCAP telemetry
+    /// here (channel /telemetry, JSON: what Foxglove and PlotJuggler open).
+    #[arg(long)]
+    mcap: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -257,7 +261,10 @@ fn cmd_simulate(file: &Path, sim: &SimArgs, tune_pid: bool, faults: bool, as_jso
         out.text(&simulate::render_pid_search(&simulate::tune_pid(&gains, &setup), &setup));
         return Ok(0);
     }
-    let (_, _, r) = simulate_file(file, sim, as_json)?;
+    let (gains, entries, r) = simulate_file(file, sim, as_json)?;
+    if let Some(path) = &sim.mcap {
+        write_mcap(&gains, &entries, sim, path)?;
+    }
     out.text(&if as_json { json(&r)? + "\n" } else { simulate::render(&r) });
     Ok(no_data_status(&r))
 }
@@ -274,6 +281,15 @@ fn no_data_status(r: &simulate::Report) -> u8 {
         r.seconds
     );
     1
+}
+
+/// The first subject's Markovian run, recorded, as MCAP at `path`.
+fn write_mcap(gains: &CheckedGains, entries: &[simulate::Entry], sim: &SimArgs, path: &Path) -> Result<(), Failure> {
+    let setup = exo_sim::setup::Setup { record: true, ..sim.setup()? };
+    let e = &entries[0];
+    let run = exo_sim::experiment::run(gains, &e.gains, &setup, e.actuation);
+    let bytes = simulate::run_mcap(&run.samples).map_err(|er| input(format!("{}: cannot write MCAP: {er}", path.display())))?;
+    std::fs::write(path, bytes).map_err(|er| input(format!("{}: cannot write: {er}", path.display())))
 }
 
 fn cmd_report(file: &Path, dir: &Path, sim: &SimArgs, window: f64, out: &mut Output) -> Result<u8, Failure> {
@@ -298,9 +314,10 @@ fn cmd_report(file: &Path, dir: &Path, sim: &SimArgs, window: f64, out: &mut Out
     plots::write_phase_bars(dir, &named).map_err(|er| fail("phase bars", &er))?;
     figures.extend(["phases_tau_i".to_string(), "phases_dphi".to_string()]);
     std::fs::write(dir.join("report.json"), json(&r)?).map_err(|e| fail("report.json", &e))?;
+    write_mcap(&gains, &entries, sim, &dir.join("run.mcap"))?;
     std::fs::write(dir.join("README.md"), simulate::markdown(&r, &file.display().to_string(), &figures))
         .map_err(|e| fail("README.md", &e))?;
-    out.line(&format!("wrote {} (README.md, report.json, {} figures as SVG and PNG)", dir.display(), figures.len()));
+    out.line(&format!("wrote {} (README.md, report.json, run.mcap, {} figures as SVG and PNG)", dir.display(), figures.len()));
     Ok(no_data_status(&r))
 }
 

@@ -774,3 +774,32 @@ pub fn bus_load(gains: &CheckedGains, setup: &Setup) -> String {
         _ => "bus: no traffic recorded".into(),
     }
 }
+
+/// A recorded run's samples as MCAP telemetry (the channels exo-run writes,
+/// with the true phase too): what Foxglove and PlotJuggler open.
+pub fn run_mcap(samples: &[experiment::Sample]) -> Result<Vec<u8>, String> {
+    use exo_runtime::host::mcap::{telemetry_file, TelemetryMessage};
+    let messages: Vec<TelemetryMessage> = samples
+        .iter()
+        .map(|s| TelemetryMessage {
+            t_s: s.t,
+            leg: 0,
+            supervisor: if s.running { "running" } else { "not running" },
+            reason: String::new(),
+            drive_link: "",
+            drive_state: String::new(),
+            phase: s.mode,
+            mode: s.mode,
+            true_phase: Some(s.true_mode),
+            knee_angle_rad: s.knee_estimate as f32,
+            knee_velocity_rad_s: s.dphi_h as f32,
+            tau_i_nm: s.tau_i as f32,
+            tau_r_nm: s.tau_r as f32,
+            tau_r_desired_nm: s.tau_r_desired as f32,
+            motor_velocity_rad_s: s.motor_velocity as f32,
+            command_rad_s: s.command as f32,
+            link_velocity_rad_s: s.dphi_r as f32,
+        })
+        .collect();
+    telemetry_file(&messages).map_err(|e| e.to_string())
+}

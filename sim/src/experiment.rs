@@ -45,6 +45,8 @@ pub struct Sample {
     pub dphi_h: f64,
     pub dphi_r: f64,
     pub knee_estimate: f64,
+    /// The runtime's measured motor velocity [rad/s].
+    pub motor_velocity: f64,
     pub command: f64,
     /// The F/T-versus-model residual the supervisor watches [Nm].
     pub ft_residual: f64,
@@ -227,6 +229,7 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
                 dphi_h: s.dphi_h,
                 dphi_r: s.dphi_r,
                 knee_estimate: out.telemetry.knee_angle as f64,
+                motor_velocity: out.telemetry.measured.motor_velocity as f64,
                 command,
                 ft_residual: out.telemetry.ft_residual as f64,
                 running: out.supervisor.state == SupervisorState::Running,

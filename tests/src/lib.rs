@@ -7,7 +7,12 @@ use std::path::{Path, PathBuf};
 /// it) an absent folder fails the test instead: a silent skip would hide a
 /// broken path.
 pub fn shared_data(name: &str) -> Option<PathBuf> {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data").join(name);
+    // EXO_SHARED_DATA points elsewhere, e.g. from the copy of the tree that
+    // cargo-mutants builds in a temporary directory (scripts/mutants.sh).
+    let root = std::env::var_os("EXO_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
+    let d = root.join(name);
     if d.is_dir() {
         return Some(d);
     }

@@ -169,3 +169,70 @@ pub fn validate_limits(limits: &Limits, actuator: &Actuator, n_r: f32, j_w: f32)
         "exceeds what the drive's peak current can accelerate the motor side (k_t × peak current / (j_w / n_r²)); raise it only with actuator.simulation_only = true",
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The paper's actuator: an RE 40 24 V (k_t 30.2 mNm/A, R 0.317 Ω) on an
+    /// EPOS 24/5 (24 V, 90 % output, 5 A continuous, 10 A peak), 150:1.
+    fn re40() -> Actuator {
+        Actuator {
+            motor: heapless::String::try_from("RE 40").unwrap(),
+            torque_constant_nm_a: 0.0302,
+            terminal_resistance_ohm: 0.317,
+            no_load_current_a: 0.137,
+            motor_max_speed_rad_s: 1256.6,
+            motor_continuous_current_a: 5.77,
+            drive: heapless::String::try_from("EPOS 24/5").unwrap(),
+            supply_voltage_v: 24.0,
+            output_voltage_fraction: 0.9,
+            drive_continuous_current_a: 5.0,
+            drive_peak_current_a: 10.0,
+            velocity_loop_bandwidth_hz: 50.0,
+            command_delay_ticks: 1,
+            gear_efficiency_forward: 0.54,
+            gear_efficiency_backward: 0.15,
+            ft_filter_hz: 100.0,
+            simulation_only: false,
+        }
+    }
+
+    #[test]
+    fn the_ratings_follow_from_the_data_sheet_by_hand() {
+        let r = re40().ratings(150.0, 0.47);
+        // 0.9 × 24 V = 21.6 V; no-load speed 21.6 / 0.0302 = 715.2 rad/s (below 1256.6).
+        assert!((r.voltage_v - 21.6).abs() < 1e-4 && (r.max_motor_speed_rad_s - 715.23).abs() < 0.05, "{r:?}");
+        // Peak torque 0.302 Nm; at the link 0.302 × 150 × 0.54 = 24.46 Nm.
+        assert!((r.peak_motor_torque_nm - 0.302).abs() < 1e-6 && (r.peak_link_torque_nm - 24.462).abs() < 1e-3, "{r:?}");
+        // Continuous: the lower of drive (5 A) and motor (5.77 A).
+        assert_eq!(r.continuous_current_a, 5.0);
+        // 0.302 Nm on 0.47 / 150² kg m²: 0.302 × 22 500 / 0.47 = 14 457 rad/s².
+        assert!((r.max_motor_acceleration_rad_s2 - 14457.4).abs() < 1.0, "{r:?}");
+        // A slow motor: the permissible speed binds instead.
+        let slow = Actuator { motor_max_speed_rad_s: 500.0, ..re40() };
+        assert_eq!(slow.ratings(150.0, 0.47).max_motor_speed_rad_s, 500.0);
+    }
+
+    #[test]
+    fn self_locking_is_a_back_driven_efficiency_of_zero_or_below() {
+        assert!(!re40().self_locking());
+        assert!(Actuator { gear_efficiency_backward: 0.0, ..re40() }.self_locking());
+        assert!(Actuator { gear_efficiency_backward: -0.3, ..re40() }.self_locking());
+    }
+
+    #[test]
+    fn limits_beyond_the_actuator_are_refused_unless_for_simulation() {
+        let mut l = crate::core::paper().limits;
+        l.max_motor_velocity_rad_s = 700.0;
+        l.max_motor_slew_rad_s2 = 14000.0;
+        assert!(validate_limits(&l, &re40(), 150.0, 0.47).is_ok());
+        let too_fast = Limits { max_motor_velocity_rad_s: 716.0, ..l };
+        assert_eq!(validate_limits(&too_fast, &re40(), 150.0, 0.47).unwrap_err().field, "limits.max_motor_velocity_rad_s");
+        let too_steep = Limits { max_motor_slew_rad_s2: 14500.0, ..l };
+        assert_eq!(validate_limits(&too_steep, &re40(), 150.0, 0.47).unwrap_err().field, "limits.max_motor_slew_rad_s2");
+        assert!(validate_limits(&too_fast, &Actuator { simulation_only: true, ..re40() }, 150.0, 0.47).is_ok());
+        assert!(re40().validate().is_ok());
+        assert_eq!(Actuator { command_delay_ticks: 0, ..re40() }.validate().unwrap_err().field, "actuator.command_delay_ticks");
+    }
+}

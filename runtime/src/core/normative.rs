@@ -366,3 +366,77 @@ pub fn hanging_torque(m: f64, d: f64, j: f64, thigh_length: f64, thigh: [f64; 3]
         - m * d * thigh_length * (accel * libm::cos(knee) + rate * rate * libm::sin(knee))
         - j * accel
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rate_and_acceleration_are_the_derivatives_of_the_angle() {
+        let h = 1e-5;
+        for class in SpeedClass::ALL {
+            for curve in [class.knee(), class.hip(), class.ankle()] {
+                for x in [0.0, 0.13, 0.5, 0.71, 0.93] {
+                    let rate = (curve.angle(x + h) - curve.angle(x - h)) / (2.0 * h);
+                    assert!((rate - curve.rate(x)).abs() < 1e-5, "{} rate at {x}", class.name());
+                    let accel = (curve.rate(x + h) - curve.rate(x - h)) / (2.0 * h);
+                    assert!((accel - curve.accel(x)).abs() < 1e-3, "{} accel at {x}", class.name());
+                }
+                // Periodic: one cycle later, the same.
+                assert!((curve.angle(0.2) - curve.angle(1.2)).abs() < 1e-9);
+                let [a, r, acc] = curve.at(0.3, 1.4);
+                assert!((a - curve.angle(0.3)).abs() < 1e-12 && (r - curve.rate(0.3) / 1.4).abs() < 1e-12);
+                assert!((acc - curve.accel(0.3) / (1.4 * 1.4)).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn the_curves_start_the_cycle_where_schwartz_s_table_does() {
+        // Schwartz 2008's class means at 0 % of the cycle (the first row of
+        // schwartz2008_sagittal.csv, ../shared/data/gait-normative), knee /
+        // hip / ankle [deg]; the 8-harmonic curves stay within 0.6°.
+        let first_row = [
+            (SpeedClass::VerySlow, 4.8910, 30.1953, -2.6018),
+            (SpeedClass::Slow, 4.5847, 32.8128, -2.5415),
+            (SpeedClass::Free, 5.5537, 35.8264, -2.0993),
+            (SpeedClass::Fast, 7.4952, 39.8293, -3.2248),
+            (SpeedClass::VeryFast, 8.8304, 43.5777, -3.0961),
+        ];
+        for (class, knee, hip, ankle) in first_row {
+            for (curve, deg) in [(class.knee(), knee), (class.hip(), hip), (class.ankle(), ankle)] {
+                assert!((curve.angle(0.0).to_degrees() - deg).abs() < 0.6, "{}: {} vs {deg}", class.name(), curve.angle(0.0).to_degrees());
+            }
+        }
+        let e = SpeedClass::VerySlow.events();
+        assert!(e.opposite_foot_off < e.opposite_foot_contact && e.opposite_foot_contact < e.foot_off);
+    }
+
+    #[test]
+    fn the_hanging_torque_is_a_pendulum_on_a_swinging_pivot() {
+        // At rest, thigh vertical: −m g d sin φ.
+        let (m, d, j, l) = (4.0, 0.25, 0.43, 0.43);
+        let t = hanging_torque(m, d, j, l, [0.0, 0.0, 0.0], 0.3);
+        assert!((t + m * GRAVITY * d * 0.3f64.sin()).abs() < 1e-12);
+        // The thigh tilted by θ: gravity sees θ + φ.
+        let t = hanging_torque(m, d, j, l, [0.2, 0.0, 0.0], 0.3);
+        assert!((t + m * GRAVITY * d * 0.5f64.sin()).abs() < 1e-12);
+        // The thigh spinning at ω about the hip, knee straight: no torque from
+        // the centripetal pull (it points along the shank), −J θ̈ from its angular acceleration.
+        let t = hanging_torque(m, d, j, l, [0.0, 3.0, 0.0], 0.0);
+        assert!(t.abs() < 1e-12, "{t}");
+        let t = hanging_torque(m, d, j, l, [0.0, 0.0, 2.0], 0.0);
+        assert!((t - (-m * d * l * 2.0 - j * 2.0)).abs() < 1e-12, "{t}");
+        // Knee bent 90°: the centripetal pull is now across the shank.
+        let t = hanging_torque(0.0, d, 0.0, l, [0.0, 3.0, 0.0], core::f64::consts::FRAC_PI_2);
+        assert!(t.abs() < 1e-12);
+        let t = hanging_torque(m, d, 0.0, l, [-core::f64::consts::FRAC_PI_2, 3.0, 0.0], core::f64::consts::FRAC_PI_2);
+        assert!((t + m * d * l * 9.0).abs() < 1e-9, "{t}");
+        // Winter's segments for 75 kg, 1.75 m.
+        let s = Segments::winter(75.0, 1.75);
+        assert!((s.thigh_length_m - 0.42875).abs() < 1e-9 && (s.shank_mass_kg - 4.575).abs() < 1e-9);
+        assert!(
+            (s.shank_com_m - 0.606 * 0.4305).abs() < 1e-9 && (s.shank_inertia_kg_m2 - 4.575 * (0.735 * 0.4305f64).powi(2)).abs() < 1e-9
+        );
+    }
+}

@@ -28,6 +28,8 @@ pub const TELEMETRY_HEADER: &str = "t_s,late_us,leg,supervisor,reason,drive_link
 pub struct Logs {
     candump: Option<Box<dyn Write>>,
     telemetry: Option<Box<dyn Write>>,
+    /// The same telemetry and frames as MCAP (Foxglove, PlotJuggler).
+    mcap: Option<super::mcap::McapLog<std::fs::File>>,
     /// Wall-clock time of the session's start [µs since the epoch], for candump stamps.
     epoch_us: u64,
     /// Why a log was closed, for the summary.
@@ -51,7 +53,7 @@ fn write_or_close(
 
 impl Logs {
     pub fn new(candump: Option<Box<dyn Write>>, telemetry: Option<Box<dyn Write>>, epoch_us: u64) -> io::Result<Self> {
-        let mut logs = Self { candump, telemetry, epoch_us, failures: Vec::new() };
+        let mut logs = Self { candump, telemetry, mcap: None, epoch_us, failures: Vec::new() };
         if let Some(t) = logs.telemetry.as_mut() {
             writeln!(t, "{TELEMETRY_HEADER}")?;
         }
@@ -60,17 +62,57 @@ impl Logs {
 
     /// No logs.
     pub fn none() -> Self {
-        Self { candump: None, telemetry: None, epoch_us: 0, failures: Vec::new() }
+        Self { candump: None, telemetry: None, mcap: None, epoch_us: 0, failures: Vec::new() }
+    }
+
+    /// Also write an MCAP log to `file`.
+    pub fn with_mcap(mut self, file: std::fs::File) -> io::Result<Self> {
+        self.mcap = Some(super::mcap::McapLog::new(file).map_err(io::Error::other)?);
+        Ok(self)
+    }
+
+    /// Write to the MCAP log; on an error close it and keep the reason.
+    fn mcap_or_close(&mut self, write: impl FnOnce(&mut super::mcap::McapLog<std::fs::File>) -> Result<(), super::mcap::McapError>) {
+        if let Some(m) = self.mcap.as_mut() {
+            if let Err(e) = write(m) {
+                self.failures.push(std::format!("the MCAP log stopped: {e}"));
+                self.mcap = None;
+            }
+        }
+    }
+
+    /// Close the MCAP log (its summary and index written).
+    pub fn finish(&mut self) {
+        if let Some(m) = self.mcap.take() {
+            if let Err(e) = m.finish() {
+                self.failures.push(std::format!("the MCAP log could not be finished: {e}"));
+            }
+        }
     }
 
     /// One frame, at `now_us` after the start.
     pub fn frame(&mut self, now_us: u64, iface: &str, f: &RawFrame) {
-        let line = candump_line(self.epoch_us + now_us, iface, f);
-        write_or_close(&mut self.candump, "candump", &mut self.failures, |w| writeln!(w, "{line}"));
+        if self.candump.is_some() {
+            let line = candump_line(self.epoch_us + now_us, iface, f);
+            write_or_close(&mut self.candump, "candump", &mut self.failures, |w| writeln!(w, "{line}"));
+        }
+        if self.mcap.is_some() {
+            let m = super::mcap::CanFrameMessage {
+                t_s: now_us as f64 * 1e-6,
+                iface: iface.into(),
+                id: f.id,
+                data: super::mcap::hex_data(f.bytes()),
+            };
+            self.mcap_or_close(|log| log.frame(&m));
+        }
     }
 
     /// One leg's tick.
     pub fn telemetry(&mut self, now_us: u64, late_us: u64, leg: usize, out: &LegOutputs, drive: &Drive, sent_rpm: i32) {
+        if self.mcap.is_some() {
+            let m = telemetry_message(now_us, leg, out, Some(drive), None);
+            self.mcap_or_close(|log| log.telemetry(&m));
+        }
         if self.telemetry.is_none() {
             return;
         }
@@ -97,6 +139,37 @@ impl Logs {
     pub fn flush(&mut self) {
         write_or_close(&mut self.candump, "candump", &mut self.failures, |w| w.flush());
         write_or_close(&mut self.telemetry, "telemetry", &mut self.failures, |w| w.flush());
+    }
+}
+
+/// A leg's tick as a telemetry message (MCAP, the live stream); `drive`
+/// when the tick ran over a bus, `true_phase` from the simulator.
+pub fn telemetry_message(
+    now_us: u64,
+    leg: usize,
+    out: &LegOutputs,
+    drive: Option<&Drive>,
+    true_phase: Option<u8>,
+) -> super::mcap::TelemetryMessage {
+    let t = &out.telemetry;
+    super::mcap::TelemetryMessage {
+        t_s: now_us as f64 * 1e-6,
+        leg: leg as u8,
+        supervisor: state_name(out.supervisor.state),
+        reason: out.supervisor.latched.map(|r| std::format!("{r:?}")).unwrap_or_default(),
+        drive_link: drive.map_or("", |d| link_name(d.link())),
+        drive_state: drive.map(|d| std::format!("{:?}", d.state())).unwrap_or_default(),
+        phase: t.gait.phase.index() as u8,
+        mode: t.mode,
+        true_phase,
+        knee_angle_rad: t.knee_angle,
+        knee_velocity_rad_s: t.knee_velocity,
+        tau_i_nm: t.measured.tau_i,
+        tau_r_nm: t.measured.tau_r,
+        tau_r_desired_nm: t.control.tau_r_desired,
+        motor_velocity_rad_s: t.measured.motor_velocity,
+        command_rad_s: out.command,
+        link_velocity_rad_s: t.measured.dphi_r,
     }
 }
 

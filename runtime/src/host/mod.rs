@@ -10,6 +10,8 @@ pub mod keys;
 #[cfg(all(feature = "socketcan", target_os = "linux"))]
 pub mod linux;
 pub mod logs;
+pub mod mcap;
+pub mod stream;
 
 use crate::bus::canopen::{self, RawFrame};
 use crate::bus::drive::{Link, FRAMES_PER_TICK};

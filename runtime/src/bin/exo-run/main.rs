@@ -12,7 +12,8 @@ use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::supervisor::{Operator, State};
 use exo_runtime::host::jitter::Jitter;
 use exo_runtime::host::linux::{epoch_us, monotonic_ns, realtime, sleep_until_ns, SocketPort};
-use exo_runtime::host::logs::{state_name, Logs, TELEMETRY_HEADER};
+use exo_runtime::host::logs::{state_name, telemetry_message, Logs, TELEMETRY_HEADER};
+use exo_runtime::host::stream::UdpStream;
 use exo_runtime::host::Session;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -71,7 +72,19 @@ struct Args {
     /// Refused if the file exists (see --overwrite).
     #[arg(long)]
     candump: Option<PathBuf>,
-    /// Replace existing --telemetry and --candump files.
+    /// Write the telemetry and every frame as MCAP here (Foxglove, PlotJuggler
+    /// open it: JSON messages with JSON Schemas, channels /telemetry and /can).
+    /// Refused if the file exists (see --overwrite).
+    #[arg(long)]
+    mcap: Option<PathBuf>,
+    /// Stream the telemetry live as JSON datagrams to HOST:PORT (PlotJuggler's
+    /// UDP server), at most --stream-rate-hz per leg; never delays the loop.
+    #[arg(long, value_name = "HOST:PORT")]
+    stream: Option<std::net::SocketAddr>,
+    /// Rate of the live stream [Hz], up to 200.
+    #[arg(long, default_value_t = 50.0)]
+    stream_rate_hz: f64,
+    /// Replace existing --telemetry, --candump and --mcap files.
     #[arg(long)]
     overwrite: bool,
     /// Configure and start the drives, run everything, but never arm (zero setpoint, drives disabled).
@@ -116,24 +129,23 @@ fn main() -> ExitCode {
     }
 }
 
+/// Open a log file: never over an existing one unless `overwrite`.
+fn open_file(p: &std::path::Path, what: &str, overwrite: bool) -> Result<std::fs::File, String> {
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true);
+    if overwrite {
+        options.create(true).truncate(true);
+    } else {
+        options.create_new(true);
+    }
+    options.open(p).map_err(|e| match e.kind() {
+        std::io::ErrorKind::AlreadyExists => format!("the {what} {} exists: give another file, or --overwrite to replace it", p.display()),
+        _ => format!("cannot write the {what} {}: {e}", p.display()),
+    })
+}
+
 fn open_log(path: &Option<PathBuf>, what: &str, overwrite: bool) -> Result<Option<Box<dyn Write>>, String> {
-    path.as_ref()
-        .map(|p| {
-            let mut options = std::fs::OpenOptions::new();
-            options.write(true);
-            if overwrite {
-                options.create(true).truncate(true);
-            } else {
-                options.create_new(true);
-            }
-            options.open(p).map(|f| Box::new(BufWriter::new(f)) as Box<dyn Write>).map_err(|e| match e.kind() {
-                std::io::ErrorKind::AlreadyExists => {
-                    format!("the {what} {} exists: give another file, or --overwrite to replace it", p.display())
-                }
-                _ => format!("cannot write the {what} {}: {e}", p.display()),
-            })
-        })
-        .transpose()
+    path.as_ref().map(|p| open_file(p, what, overwrite).map(|f| Box::new(BufWriter::new(f)) as Box<dyn Write>)).transpose()
 }
 
 /// An operator's command from standard input.
@@ -253,12 +265,20 @@ fn run(args: &Args) -> Result<bool, String> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| format!("cannot install the signal handler: {e}"))?;
     }
-    let mut logs = Logs::new(
+    let logs = Logs::new(
         open_log(&args.candump, "candump log", args.overwrite)?,
         open_log(&args.telemetry, "telemetry", args.overwrite)?,
         epoch_us(),
     )
     .map_err(|e| e.to_string())?;
+    let mut logs = match &args.mcap {
+        Some(p) => logs
+            .with_mcap(open_file(p, "MCAP log", args.overwrite)?)
+            .map_err(|e| format!("cannot start the MCAP log {}: {e}", p.display()))?,
+        None => logs,
+    };
+    let mut stream =
+        args.stream.map(|to| UdpStream::new(to, args.stream_rate_hz).map_err(|e| format!("--stream {to}: {e}"))).transpose()?;
     let mut session = Session::new(&gains, ports.len(), kind, args.dry_run);
     let mut jitter = Jitter::default();
     let start_ns = monotonic_ns();
@@ -293,6 +313,12 @@ fn run(args: &Args) -> Result<bool, String> {
             }
         }
         let outputs = session.tick(now_us, late_us, &mut ports, &mut logs, operator);
+        if let Some(s) = stream.as_mut() {
+            if s.due(now_us) {
+                let messages: Vec<_> = outputs.iter().enumerate().map(|(i, o)| telemetry_message(now_us, i, o, None, None)).collect();
+                s.send(&messages);
+            }
+        }
         for f in logs.failures.drain(..) {
             eprintln!("exo-run: {f}; the run goes on, and the exit status will say the log is incomplete");
             logs_lost = true;
@@ -335,6 +361,7 @@ fn run(args: &Args) -> Result<bool, String> {
         k = ((monotonic_ns() - start_ns) / period_ns + 1).max(k + 1);
     }
     logs.flush();
+    logs.finish();
     for f in logs.failures.drain(..) {
         eprintln!("exo-run: {f}");
         logs_lost = true;
@@ -370,6 +397,9 @@ fn run(args: &Args) -> Result<bool, String> {
         described(&s.first_fault),
         described(&s.first_drive_fault),
     );
+    if let Some(st) = &stream {
+        println!("exo-run: stream sent={} dropped={}", st.sent, st.dropped);
+    }
     if logs_lost {
         println!("exo-run: a log stopped during the run: it is incomplete (exit status 1)");
     }
