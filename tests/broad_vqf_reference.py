@@ -3,7 +3,7 @@
 "VQF: Highly accurate IMU orientation estimation with bias estimation and
 magnetic disturbance rejection", Information Fusion 91, 2023), the best
 published filter on BROAD, run with its published implementation and
-default parameters (pip install vqf numpy) on the three trials in
+default parameters (pip install vqf numpy) on every trial in
 ../shared/data/imu-broad, scored with the same 6D inclination RMSE over the
 movement phase as tests/tests/broad.rs. Real-time VQF is causal like the
 runtime's filter; offline VQF (forward-backward) is printed for comparison.
@@ -31,7 +31,7 @@ def inclination_error_deg(q_est, q_truth):
     return np.degrees(2 * np.arccos(np.clip(np.sqrt(w * w + z * z), 0, 1)))
 
 
-for trial in ["01_undisturbed_slow_rotation_A", "21_undisturbed_fast_combined", "24_disturbed_tapping_A"]:
+for trial in sorted(p.stem for p in data.glob("*.csv")):
     a = np.genfromtxt(data / f"{trial}.csv", delimiter=",", skip_header=1)
     t, gyr, acc, truth, movement = a[:, 0], np.ascontiguousarray(a[:, 1:4]), np.ascontiguousarray(a[:, 4:7]), a[:, 7:11], a[:, 11] == 1
     ts = float(np.median(np.diff(t)))

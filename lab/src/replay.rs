@@ -163,7 +163,8 @@ pub fn check_trial(g: &CheckedGains, rows: &[Row]) -> Result<TrialCheck, String>
     let expected = g.estimator.imu_rate_hz as f64;
     if (rate / expected - 1.0).abs() > 0.2 {
         check.warnings.push(format!(
-            "the trial is at {rate:.1} Hz, the artifact's estimator at {expected} Hz (estimator.imu_rate_hz): its filter's settings are for that rate, so the estimate is not what the runtime would give; resample the trial or use an artifact for {rate:.0} Hz"
+            "the trial is at {rate:.1} Hz, the artifact declares {expected} Hz IMUs (estimator.imu_rate_hz): the filter's settings are time constants, so this estimate holds at the trial's rate, but the runtime takes at most one sample per IMU and control tick ({tick:.0} Hz) and judges freshness for {expected} Hz; check the IMUs' configuration against the artifact",
+            tick = 1.0 / g.ts_s as f64
         ));
     }
     check_axes(g, rows)?;

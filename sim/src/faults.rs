@@ -105,8 +105,10 @@ impl Fault {
             // A 60 rad/s gyro spike tips the shank's attitude: the knee estimate jumps.
             Fault::Spike(_) => vec!["Misalignment".into(), "JointVelocity".into()],
             Fault::GaitStops => vec!["GaitStuck".into()],
-            // The wearer's sudden 0.5 rad: the cuff sees it first.
-            Fault::Jerk => vec!["InteractionTorque".into(), "Misalignment".into()],
+            // The wearer's sudden 0.5 rad: the cuff sees it first, or, when the
+            // jerk lands in swing where the knee already moves fast, the knee's
+            // velocity passes its limit in the same tick or the one before.
+            Fault::Jerk => vec!["InteractionTorque".into(), "Misalignment".into(), "JointVelocity".into()],
             Fault::ImuHalfLost => vec![format!("Stale({:?})", Source::ShankImu)],
             Fault::ForceTorqueDrift(_) => vec!["ForceTorqueInconsistent".into()],
             Fault::DriveFault

@@ -5,6 +5,7 @@
 //! - [`motion`]: the wearer's intent in the paper's two experiments;
 //! - [`world`]: the true subject, drawn away from the design (mismatch);
 //! - [`sensors`]: IMUs, F/T and encoders synthesised from the kinematics;
+//! - [`imu_trial`]: a walking trial of the IMUs at any rate, with its truth (the estimator's rate test);
 //! - [`bus`]: the loop over the CAN bus (sensor frames, EPOS PDOs);
 //! - [`epos`]: a simulated EPOS on the CAN bus (CiA 301/402);
 //! - [`setup`]: what one run is (protocol, seed, mismatch, sensors, drive, faults);
@@ -18,6 +19,7 @@ pub mod epos;
 pub mod experiment;
 pub mod faults;
 pub mod human;
+pub mod imu_trial;
 pub mod metrics;
 pub mod motion;
 pub mod plant;

@@ -2,9 +2,11 @@
 //!
 //! Per IMU: quaternion prediction from the gyro, a measurement quaternion
 //! from one adaptive-step gradient-descent step on the gravity error
-//! (`μ = μ0 + β T_s |ω|`), and a Kalman update with process noise `Q` (the
-//! printed prediction `P = G P Gᵀ` lacks it). With `P₀ = p I`, `Q = q I`,
-//! `S = s I`, `H = I` and an orthogonal `G` (the exact rotation), every
+//! (`μ = μ0 + β T_s |ω|`, here `β_s = β T_s`), and a Kalman update with
+//! process noise `Q` (the printed prediction `P = G P Gᵀ` lacks it). `Q` and
+//! `S` are given as a rate and a density (`Q = q T`, `S = s / T` for a sample
+//! period `T`), so one subject file behaves the same from 100 Hz to 1 kHz.
+//! With `P₀ = p I`, `Q = q I`, `S = s I`, `H = I` and an orthogonal `G` (the exact rotation), every
 //! covariance stays a multiple of the identity, so the filter carries a
 //! scalar `p` — the same numbers as the 4×4 algebra at a fraction of the work.
 //!
@@ -154,6 +156,9 @@ pub struct ImuFilter {
     bias: [f32; 3],
     /// Time the IMU has been at rest [s].
     rest_s: f32,
+    /// Gyro (bias removed) and accelerometer low-passed for the rest test.
+    rest_gyro_lp: LowPass3,
+    rest_acc_lp: LowPass3,
 }
 
 /// Rest detection for the bias estimate: rotation below this rate [rad/s]…
@@ -162,6 +167,13 @@ const REST_GYRO_RAD_S: f32 = 0.1;
 const REST_ACC_M_S2: f32 = 0.3;
 /// …held this long [s]; the bias then follows the raw gyro with this time constant [s].
 const REST_HOLD_S: f32 = 0.5;
+/// The rest test looks at the gyro and accelerometer low-passed at this
+/// cut-off [Hz]: white noise of a given density then reads the same at any
+/// sample rate (per sample, a 1 kHz IMU's noise crossed the thresholds every
+/// few dozen samples and the bias was never learnt). Fast enough that the
+/// first milliseconds of a movement do not leak into the bias (2 Hz took
+/// BROAD trial 24 from 0.70° to 1.10°).
+const REST_FILTER_HZ: f32 = 10.0;
 const BIAS_TIME_CONSTANT_S: f32 = 2.0;
 
 impl Default for ImuFilter {
@@ -181,6 +193,8 @@ impl ImuFilter {
             acc_earth_lp: LowPass3 { y: [0.0; 3], primed: false },
             bias: [0.0; 3],
             rest_s: 0.0,
+            rest_gyro_lp: LowPass3 { y: [0.0; 3], primed: false },
+            rest_acc_lp: LowPass3 { y: [0.0; 3], primed: false },
         }
     }
 
@@ -224,7 +238,8 @@ impl ImuFilter {
         // Gyro bias: learnt while the IMU rests (slow rotation, 1 g), removed always.
         if gyro_ok && acc_ok {
             let raw = [gyro[0] - self.bias[0], gyro[1] - self.bias[1], gyro[2] - self.bias[2]];
-            let at_rest = norm3(&raw) < REST_GYRO_RAD_S && (norm3(acc) - 9.81).abs() < REST_ACC_M_S2;
+            let (g, a) = (self.rest_gyro_lp.apply(&raw, REST_FILTER_HZ, dt), self.rest_acc_lp.apply(acc, REST_FILTER_HZ, dt));
+            let at_rest = norm3(&g) < REST_GYRO_RAD_S && (norm3(&a) - 9.81).abs() < REST_ACC_M_S2;
             self.rest_s = if at_rest { self.rest_s + dt } else { 0.0 };
             if self.rest_s >= REST_HOLD_S {
                 let k = dt / BIAS_TIME_CONSTANT_S;
@@ -237,7 +252,10 @@ impl ImuFilter {
         // Prediction: exact rotation by ω dt, covariance plus process noise.
         let w = if gyro_ok { self.gyro_lp.apply(&unbiased, cfg.lowpass_hz, dt) } else { [0.0; 3] };
         let predicted = normalized(&mul(&self.q, &from_rotation_vector(&[w[0] * dt, w[1] * dt, w[2] * dt])));
-        let p_pred = self.p + cfg.process_noise;
+        // Q = q T and S = s / T (settings.rs): the filter's time constants do
+        // not depend on the IMU's rate (#17: per-sample constants made the same
+        // file 2.4x worse at 1 kHz than at 200 Hz).
+        let p_pred = self.p + cfg.process_noise_per_s * dt;
         if !acc_ok {
             self.q = predicted;
             self.p = p_pred;
@@ -265,7 +283,7 @@ impl ImuFilter {
         // fixed point (a normalised gradient of fixed length μ ≈ 0.4 would
         // circle it at a few degrees).
         let grad = gravity_gradient(&predicted, &a);
-        let mu = cfg.mu0 + cfg.beta * dt * norm3(&w);
+        let mu = cfg.mu0 + cfg.beta_s * norm3(&w);
         let mut z = normalized(&[
             predicted[0] - mu * grad[0],
             predicted[1] - mu * grad[1],
@@ -276,7 +294,7 @@ impl ImuFilter {
             z = [-z[0], -z[1], -z[2], -z[3]];
         }
         // Kalman update with H = I: K = P̂ (P̂ + S)⁻¹.
-        let k = p_pred / (p_pred + cfg.measurement_noise);
+        let k = p_pred / (p_pred + cfg.measurement_noise_s / dt);
         self.q = normalized(&[
             predicted[0] + k * (z[0] - predicted[0]),
             predicted[1] + k * (z[1] - predicted[1]),
@@ -366,9 +384,10 @@ mod tests {
         let g_sensor = rotate(&conj(&truth), &[0.0, 0.0, 9.81]);
         let mut f = ImuFilter::new();
         // Start from a wrong attitude: initialise level, then let it converge
-        // (the small gradient step of the defaults needs ~20 s from 30° off).
+        // (the small gradient step of the defaults, behind the 3.2 s
+        // earth-frame average, needs about a minute from 30° off).
         f.update(&c, &[0.0; 3], &[0.0, 0.0, 9.81], 0.01);
-        for _ in 0..3000 {
+        for _ in 0..9000 {
             f.update(&c, &[0.0; 3], &g_sensor, 0.01);
         }
         assert!(inclination_error_deg(&f.attitude(), &truth) < 0.05, "{}", inclination_error_deg(&f.attitude(), &truth));

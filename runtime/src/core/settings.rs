@@ -202,14 +202,19 @@ impl OuterLoop {
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct EstimatorConfig {
-    /// Base step μ0 of the gradient descent.
+    /// Base step μ0 of the gradient descent (dimensionless: one step per sample,
+    /// weighted by the Kalman gain, which scales with the sample period).
     pub mu0: f32,
-    /// Step growth β with the rotation rate.
-    pub beta: f32,
-    /// Measurement noise `S = s I₄`.
-    pub measurement_noise: f32,
-    /// Process noise `Q = q I₄`.
-    pub process_noise: f32,
+    /// Step growth with the rotation rate [s]: `μ = μ0 + β_s |ω|`
+    /// (the paper's `β T_s` at its own rate, so a file means the same at any rate).
+    pub beta_s: f32,
+    /// Measurement noise density [s]: `S = (s / T) I₄` for a sample period `T`
+    /// (more samples per second, each trusted less; Kalman's continuous limit).
+    pub measurement_noise_s: f32,
+    /// Process noise rate [1/s]: `Q = (q T) I₄` for a sample period `T`.
+    /// With `measurement_noise_s` it sets the accelerometer's correction time
+    /// constant, about `sqrt(s / q) / μ0` seconds, the same at every rate.
+    pub process_noise_per_s: f32,
     /// Initial covariance `P₀ = p I₄`.
     pub initial_covariance: f32,
     /// IMU sample rate [Hz].
@@ -230,9 +235,9 @@ pub struct EstimatorConfig {
 impl EstimatorConfig {
     pub fn validate(&self) -> Check {
         bound!(0.0, 1.0).check("estimator.mu0", self.mu0 as f64)?;
-        bound!(0.0, 100.0).check("estimator.beta", self.beta as f64)?;
-        bound!(1e-12, 1.0).check("estimator.measurement_noise", self.measurement_noise as f64)?;
-        bound!(0.0, 1.0).check("estimator.process_noise", self.process_noise as f64)?;
+        bound!(0.0, 1.0, "s").check("estimator.beta_s", self.beta_s as f64)?;
+        bound!(1e-15, 0.1, "s").check("estimator.measurement_noise_s", self.measurement_noise_s as f64)?;
+        bound!(0.0, 100.0, "1/s").check("estimator.process_noise_per_s", self.process_noise_per_s as f64)?;
         bound!(1e-9, 10.0).check("estimator.initial_covariance", self.initial_covariance as f64)?;
         bound!(10.0, 2000.0, "Hz", "the IMUs of a leg on a CAN bus").check("estimator.imu_rate_hz", self.imu_rate_hz as f64)?;
         bound!(0.0, 1000.0, "Hz (0: off)").check("estimator.lowpass_hz", self.lowpass_hz as f64)?;
