@@ -17,8 +17,8 @@
 # The host checks the result lines (drive enabled, frames per tick, every
 # setpoint within the limit, loop timing) and decodes the candump log with
 # python-can, cantools and canopen (tests/candump_check.py), and exo-run's
-# MCAP log of run 1 with mcap.dev's reader against the same candump
-# (tests/mcap_check.py).
+# MCAP log of run 1 with mcap.dev's reader against the same candump, and
+# exo-nodes' log of the world's truth (tests/mcap_check.py).
 #
 #   tests/vcan-vm.sh            # needs root or sudo for apt-get the first time
 #
@@ -110,7 +110,7 @@ exo-run /data/paper.signed.gains --iface vcan0 $trust --seconds 1 >> /tmp/run0.t
 echo "VM: run0b exit $?"
 sed 's/^/run0: /' /tmp/run0.txt
 # 1. A closed loop, ended by SIGINT 4 s after arming.
-exo-nodes /data/paper-physical.signed.gains --iface vcan0 --seconds 22 > /tmp/nodes1.txt 2>&1 &
+exo-nodes /data/paper-physical.signed.gains --iface vcan0 --seconds 22 --mcap /tmp/nodes1.mcap > /tmp/nodes1.txt 2>&1 &
 nodes=$!
 : > /tmp/run1.txt
 operator /tmp/run1.txt 1 | exo-run /data/paper-physical.signed.gains $trust --iface vcan0 --candump /tmp/run1.log --telemetry /tmp/run1.csv --mcap /tmp/run1.mcap > /tmp/run1.txt 2>&1 &
@@ -124,6 +124,7 @@ cat /tmp/run1.txt /tmp/nodes1.txt
 echo "VM: telemetry rows $(wc -l < /tmp/run1.csv)"
 echo "VM: candump begin"; cat /tmp/run1.log; echo "VM: candump end"
 echo "VM: mcap begin"; gzip -c /tmp/run1.mcap | base64; echo "VM: mcap end"
+echo "VM: nodes mcap begin"; gzip -c /tmp/nodes1.mcap | base64; echo "VM: nodes mcap end"
 # 2. Both legs; bus-off on the right leg's bus at 16 s (armed by then).
 exo-nodes /data/paper-physical.signed.gains --iface vcan0 --seconds 19 --seed 1 > /tmp/nodes2l.txt 2>&1 &
 left=$!
@@ -154,7 +155,9 @@ tr -d '\r' < "$work/console.txt" > "$work/console.clean.txt"
 out=$work/console.clean.txt
 sed -n '/VM: candump begin$/,/VM: candump end$/p' "$out" | sed '1d;$d' > "$work/run1.candump.log"
 sed -n '/VM: mcap begin$/,/VM: mcap end$/p' "$out" | sed '1d;$d' | base64 -d | gunzip > "$work/run1.mcap" || true
-grep -v '^(' "$out" | grep -E '^(VM|exo-|  |loop jitter|run0|run2)' | grep -v '^VM: \(candump\|mcap\)' || true
+sed -n '/VM: nodes mcap begin$/,/VM: nodes mcap end$/p' "$out" | sed '1d;$d' | base64 -d | gunzip > "$work/nodes1.mcap" || true
+sed '/VM: candump begin$/,/VM: candump end$/d; /VM: mcap begin$/,/VM: mcap end$/d; /VM: nodes mcap begin$/,/VM: nodes mcap end$/d' "$out" |
+  grep -v '^(' | grep -E '^(VM|exo-|  |loop jitter|run0|run2)' || true
 
 fail() { echo "vcan-vm: FAIL: $*" >&2; exit 1; }
 grep -q 'VM: done' "$out" || fail "the VM did not finish (see $out)"
@@ -187,4 +190,6 @@ grep -q 'VM: run2 exit 1' "$out" || fail "run 2: exo-run did not report the bus-
 python3 tests/candump_check.py "$work/run1.candump.log"
 [ -s "$work/run1.mcap" ] || fail "run 1: no MCAP log came out of the VM"
 python3 tests/mcap_check.py "$work/run1.mcap" --candump "$work/run1.candump.log"
+[ -s "$work/nodes1.mcap" ] || fail "run 1: no MCAP log of exo-nodes came out of the VM"
+python3 tests/mcap_check.py "$work/nodes1.mcap" --true-phase
 echo "vcan-vm: pass — $r1"

@@ -152,6 +152,11 @@ struct SimArgs {
     /// The paper's massless human instead of a shank with Winter's mass and inertia.
     #[arg(long)]
     massless_human: bool,
+    /// Gait only: the hip ad/abducts by ± this much [rad] once per stride, so
+    /// the whole leg rolls out of the sagittal plane (walking shows about
+    /// ±0.09 rad: Perry & Burnfield 2010). Only the IMUs see it.
+    #[arg(long, default_value_t = 0.0)]
+    hip_adduction: f64,
     /// Carry every sensor sample and the command over the simulated CAN bus
     /// (DBC sensor frames, a simulated EPOS over CANopen) and report the bus load.
     #[arg(long)]
@@ -202,6 +207,10 @@ impl SimArgs {
         };
         setup.delay_ticks = self.delay_ticks;
         setup.human_inertia = !self.massless_human;
+        if !(self.hip_adduction.is_finite() && (0.0..=0.3).contains(&self.hip_adduction)) {
+            return Err(input(format!("--hip-adduction must be within 0 and 0.3 rad (got {})", self.hip_adduction)));
+        }
+        setup.hip_adduction_rad = self.hip_adduction;
         setup.bus = self.bus;
         Ok(setup)
     }
@@ -297,7 +306,10 @@ fn cmd_report(file: &Path, dir: &Path, sim: &SimArgs, window: f64, out: &mut Out
         return Err(input(format!("--window must be a positive number of seconds (got {window})")));
     }
     plots::load_font().map_err(|e| input(e.to_string()))?;
-    let (gains, entries, r) = simulate_file(file, sim, false)?;
+    let (gains, entries, mut r) = simulate_file(file, sim, false)?;
+    if sim.experiment == ExperimentArg::Gait {
+        r.delay_sweep = simulate::delay_sweep(&gains, &sim.setup()?);
+    }
     std::fs::create_dir_all(dir).map_err(|e| input(format!("{}: cannot create: {e}", dir.display())))?;
     let fail = |what: &str, e: &dyn std::fmt::Display| input(format!("{}: cannot write {what}: {e}", dir.display()));
     let setup = exo_sim::setup::Setup { record: true, ..sim.setup()? };

@@ -233,6 +233,9 @@ pub struct Report {
     #[serde(skip)]
     pub summaries: Vec<(&'static str, ControllerReport)>,
     pub notes: Vec<String>,
+    /// The Markovian run of the first subject at each command delay (`report` only).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub delay_sweep: Vec<DelayRow>,
     pub bars: Vec<String>,
     pub bars_met: bool,
     /// What has no samples to judge (`controller phase`); a report with any
@@ -359,6 +362,7 @@ pub fn report(entries: &[Entry], runs: &[Vec<(Metrics, Option<Stop>)>], setup: &
         controllers,
         summaries,
         notes,
+        delay_sweep: Vec::new(),
         bars,
         bars_met,
         no_data,
@@ -618,6 +622,18 @@ pub fn markdown(r: &Report, source: &str, figures: &[String]) -> String {
             ))
         );
     }
+    if let Some(f) = &r.feasibility {
+        let _ = writeln!(out, "## Feasibility: the declared gait against the actuator\n\n```\n{}```\n", f.table());
+    }
+    let _ = writeln!(out, "{}\n", r.world.line());
+    if !r.delay_sweep.is_empty() {
+        let _ = writeln!(out, "## Command delay (Markovian, first subject)\n\n| delay [ticks] | τ_i RMS [Nm] | stopped |\n|---|---|---|");
+        for d in &r.delay_sweep {
+            let stop = d.stop.as_ref().map_or("no".to_string(), |s| format!("at {:.2} s: {}", s.t_s, s.reason));
+            let _ = writeln!(out, "| {} | {:.2} | {stop} |", d.delay_ticks, d.tau_i_rms);
+        }
+        let _ = writeln!(out);
+    }
     let _ = writeln!(out, "## Bars (gait, Markovian): {}\n", if r.bars_met { "all met" } else { "NOT all met" });
     for b in &r.bars {
         let _ = writeln!(out, "- {b}");
@@ -630,6 +646,32 @@ pub fn markdown(r: &Report, source: &str, figures: &[String]) -> String {
         let _ = writeln!(out, "![{f}]({f}.png) ([SVG]({f}.svg))\n");
     }
     out
+}
+
+/// The Markovian controller at one command delay.
+#[derive(Debug, Clone, Serialize)]
+pub struct DelayRow {
+    pub delay_ticks: u8,
+    pub tau_i_rms: f64,
+    pub stop: Option<StopReport>,
+}
+
+/// The delay sweep: the artifact's Markovian controller on the first subject
+/// at 0 … 3 ticks of command delay (its design covers the actuator's delay;
+/// #12 asks for more).
+pub fn delay_sweep(gains: &CheckedGains, setup: &Setup) -> Vec<DelayRow> {
+    (0..=3u8)
+        .into_par_iter()
+        .map(|d| {
+            let s = Setup { delay_ticks: Some(d), record: false, ..*setup };
+            let run = experiment::run(gains, gains, &s, Actuation::Runtime(ControllerKind::Markovian));
+            DelayRow {
+                delay_ticks: d,
+                tau_i_rms: run.metrics.tau_i.rms(),
+                stop: run.stop.map(|st| StopReport { t_s: st.t, reason: st.reason }),
+            }
+        })
+        .collect()
 }
 
 /// One fault class over the campaign's seeds.
@@ -795,7 +837,7 @@ pub fn run_mcap(samples: &[experiment::Sample]) -> Result<Vec<u8>, String> {
             knee_velocity_rad_s: s.dphi_h as f32,
             tau_i_nm: s.tau_i as f32,
             tau_r_nm: s.tau_r as f32,
-            tau_r_desired_nm: s.tau_r_desired as f32,
+            tau_r_desired_nm: Some(s.tau_r_desired as f32),
             motor_velocity_rad_s: s.motor_velocity as f32,
             command_rad_s: s.command as f32,
             link_velocity_rad_s: s.dphi_r as f32,

@@ -166,7 +166,7 @@ pub fn telemetry_message(
         knee_velocity_rad_s: t.knee_velocity,
         tau_i_nm: t.measured.tau_i,
         tau_r_nm: t.measured.tau_r,
-        tau_r_desired_nm: t.control.tau_r_desired,
+        tau_r_desired_nm: Some(t.control.tau_r_desired),
         motor_velocity_rad_s: t.measured.motor_velocity,
         command_rad_s: out.command,
         link_velocity_rad_s: t.measured.dphi_r,

@@ -36,7 +36,9 @@ pub struct TelemetryMessage {
     pub knee_velocity_rad_s: f32,
     pub tau_i_nm: f32,
     pub tau_r_nm: f32,
-    pub tau_r_desired_nm: f32,
+    /// The cascade's SEA torque demand (none in the world's own log, exo-nodes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tau_r_desired_nm: Option<f32>,
     pub motor_velocity_rad_s: f32,
     pub command_rad_s: f32,
     pub link_velocity_rad_s: f32,
@@ -59,7 +61,7 @@ const TELEMETRY_SCHEMA: &str = r#"{"title":"exo.Telemetry","type":"object","prop
 "tau_i_nm":{"type":"number"},"tau_r_nm":{"type":"number"},"tau_r_desired_nm":{"type":"number"},
 "motor_velocity_rad_s":{"type":"number"},"command_rad_s":{"type":"number"},"link_velocity_rad_s":{"type":"number"}},
 "required":["t_s","leg","supervisor","reason","drive_link","drive_state","phase","mode","knee_angle_rad",
-"knee_velocity_rad_s","tau_i_nm","tau_r_nm","tau_r_desired_nm","motor_velocity_rad_s","command_rad_s","link_velocity_rad_s"]}"#;
+"knee_velocity_rad_s","tau_i_nm","tau_r_nm","motor_velocity_rad_s","command_rad_s","link_velocity_rad_s"]}"#;
 
 const CAN_SCHEMA: &str = r#"{"title":"exo.CanFrame","type":"object","properties":{
 "t_s":{"type":"number"},"iface":{"type":"string"},"id":{"type":"integer"},"data":{"type":"string"}},

@@ -77,7 +77,7 @@ mod tests {
             knee_velocity_rad_s: 1.0,
             tau_i_nm: 0.5,
             tau_r_nm: 3.0,
-            tau_r_desired_nm: 3.1,
+            tau_r_desired_nm: Some(3.1),
             motor_velocity_rad_s: 120.0,
             command_rad_s: 121.0,
             link_velocity_rad_s: 0.8,

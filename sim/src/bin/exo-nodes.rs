@@ -11,6 +11,7 @@
 
 use clap::Parser;
 use exo_runtime::host::linux::{monotonic_ns, sleep_until_ns, SocketPort, ERROR_BUS_OFF};
+use exo_runtime::host::mcap::{hex_data, CanFrameMessage, McapLog, TelemetryMessage};
 use exo_runtime::host::{Port, Received};
 use exo_sim::bus::WorldNodes;
 use exo_sim::scene::{Scene, WALK_AFTER_ARM_S};
@@ -39,6 +40,12 @@ struct Args {
     /// passes it to the runtime's socket as its controller's report).
     #[arg(long)]
     bus_off_at: Option<f64>,
+    /// Write the world's truth as MCAP here: per tick on /telemetry the true
+    /// knee angle and velocity, τ_i, τ_r, motor velocity, the setpoint and the
+    /// true phase (supervisor `world`; the drive state is the simulated
+    /// EPOS's), and every frame on /can. Refused if the file exists.
+    #[arg(long)]
+    mcap: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -78,9 +85,31 @@ fn run(args: &Args) -> Result<(), String> {
         sent += frames.len() as u64;
         Ok(())
     };
+    let mut log = match &args.mcap {
+        Some(p) => {
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(p)
+                .map_err(|e| format!("cannot create the MCAP log {}: {e}", p.display()))?;
+            Some(McapLog::new(file).map_err(|e| format!("cannot start the MCAP log {}: {e}", p.display()))?)
+        }
+        None => None,
+    };
+    let log_frames =
+        |log: &mut Option<McapLog<std::fs::File>>, t_us: u64, frames: &[exo_runtime::bus::canopen::RawFrame]| -> Result<(), String> {
+            if let Some(l) = log.as_mut() {
+                for f in frames {
+                    let m = CanFrameMessage { t_s: t_us as f64 * 1e-6, iface: args.iface.clone(), id: f.id, data: hex_data(f.bytes()) };
+                    l.frame(&m).map_err(|e| format!("the MCAP log: {e}"))?;
+                }
+            }
+            Ok(())
+        };
     let mut out = Vec::new();
     nodes.transmit(&g, 0, &scene.sense(0, false), &scene.p, &scene.s, &mut out);
     send(&mut port, &out)?;
+    log_frames(&mut log, 0, &out)?;
     while ticks.is_none_or(|n| k < n) && !stop.load(Ordering::Relaxed) {
         // The runtime's frames; the EPOS answers at once (TPDOs to SYNC, SDO replies).
         let mut setpoint_arrived = false;
@@ -90,6 +119,9 @@ fn run(args: &Args) -> Result<(), String> {
                 let mut answers = Vec::new();
                 nodes.receive(&f, &mut answers);
                 send(&mut port, &answers)?;
+                let t_us = (monotonic_ns() - start) / 1000;
+                log_frames(&mut log, t_us, core::slice::from_ref(&f))?;
+                log_frames(&mut log, t_us, &answers)?;
                 setpoint_arrived |= f.id == rpdo1;
             }
         }
@@ -111,6 +143,29 @@ fn run(args: &Args) -> Result<(), String> {
         if !scene.act(if nodes.epos.powered() { nodes.setpoint_rad_s() } else { 0.0 }, nodes.epos.powered(), 0.0) {
             return Err(format!("the simulated plant diverged at {:.3} s", k as f64 * g.ts_s as f64));
         }
+        if let Some(l) = log.as_mut() {
+            let (p, st) = (&scene.p, &scene.s);
+            let m = TelemetryMessage {
+                t_s: (now - start) as f64 * 1e-9,
+                leg: 0,
+                supervisor: "world",
+                reason: String::new(),
+                drive_link: "",
+                drive_state: format!("{:?}", nodes.epos.state),
+                phase: scene.m.mode as u8,
+                mode: scene.m.mode as u8,
+                true_phase: Some(scene.m.mode as u8),
+                knee_angle_rad: st.phi_h as f32,
+                knee_velocity_rad_s: st.dphi_h as f32,
+                tau_i_nm: p.interaction_torque(st) as f32,
+                tau_r_nm: p.spring_torque(st) as f32,
+                tau_r_desired_nm: None,
+                motor_velocity_rad_s: (p.n_r * st.dphi_w) as f32,
+                command_rad_s: nodes.setpoint_rad_s() as f32,
+                link_velocity_rad_s: st.dphi_r as f32,
+            };
+            l.telemetry(&m).map_err(|e| format!("the MCAP log: {e}"))?;
+        }
         k += 1;
         // Slaved to the RPDOs, the world waits for the runtime's late ticks
         // (an emulated CPU wakes up to 30 ms late) and free-runs only when the
@@ -119,6 +174,10 @@ fn run(args: &Args) -> Result<(), String> {
         let mut out = Vec::new();
         nodes.transmit(&g, (now - start) / 1000, &scene.sense(k, nodes.epos.powered()), &scene.p, &scene.s, &mut out);
         send(&mut port, &out)?;
+        log_frames(&mut log, (now - start) / 1000, &out)?;
+    }
+    if let Some(l) = log {
+        l.finish().map_err(|e| format!("the MCAP log could not be finished: {e}"))?;
     }
     println!(
         "exo-nodes: result ticks={k} sent={sent} received={received} epos_state={:?} operational={} max_setpoint_rpm={max_rpm}",
