@@ -28,6 +28,9 @@ pub struct MotionSample {
     /// The pelvis's rate about the vertical [rad/s] (out-of-plane motion the
     /// IMUs see and the estimator must remove with the heading).
     pub pelvis_yaw_rate: f64,
+    /// Hip adduction (the leg's roll about the forward axis) and its rate
+    /// [rad, rad/s]: out-of-plane motion the knee's swing–twist must ignore.
+    pub hip_adduction: [f64; 2],
 }
 
 /// Gait: strides of `period` ± `variability` (1σ, relative) of a speed
@@ -40,11 +43,23 @@ pub struct Gait {
     variability: f64,
     stride_start: f64,
     period: f64,
+    adduction_rad: f64,
 }
+
+/// Where in the cycle the hip is most adducted: loading response, about
+/// 15 % (Perry & Burnfield, Gait Analysis, 2nd ed., 2010: ~5° of adduction
+/// there, ~5° of abduction in swing).
+const PEAK_ADDUCTION_CYCLE: f64 = 0.15;
 
 impl Gait {
     pub fn new(rng: Rng, class: SpeedClass, mean_period: f64, variability: f64) -> Self {
-        Self { rng, class, mean_period, variability, stride_start: 0.0, period: mean_period }
+        Self { rng, class, mean_period, variability, stride_start: 0.0, period: mean_period, adduction_rad: 0.0 }
+    }
+
+    /// The hip ad/abducts by ± `amplitude` [rad] once per stride (0: planar gait).
+    pub fn with_hip_adduction(mut self, amplitude: f64) -> Self {
+        self.adduction_rad = amplitude;
+        self
     }
 
     pub fn sample(&mut self, t: f64) -> MotionSample {
@@ -65,6 +80,11 @@ impl Gait {
             ankle: [ankle[0], ankle[1]],
             mode: human::true_phase(x, &c.events()),
             pelvis_yaw_rate: yaw_rate,
+            hip_adduction: {
+                let w = 2.0 * std::f64::consts::PI;
+                let phase = w * (x - PEAK_ADDUCTION_CYCLE);
+                [self.adduction_rad * phase.cos(), -self.adduction_rad * phase.sin() * w / p]
+            },
         }
     }
 }
@@ -138,7 +158,14 @@ impl Free {
                 break;
             }
         }
-        MotionSample { knee, hip: [FREE_HIP_FLEXION, 0.0, 0.0], ankle: [0.0, 0.0], mode: current, pelvis_yaw_rate: 0.0 }
+        MotionSample {
+            knee,
+            hip: [FREE_HIP_FLEXION, 0.0, 0.0],
+            ankle: [0.0, 0.0],
+            mode: current,
+            pelvis_yaw_rate: 0.0,
+            hip_adduction: [0.0; 2],
+        }
     }
 }
 
@@ -171,6 +198,7 @@ impl Motion {
             ankle: [m.ankle[0], 0.0],
             mode: m.mode,
             pelvis_yaw_rate: 0.0,
+            hip_adduction: [m.hip_adduction[0], 0.0],
         }
     }
 }

@@ -48,7 +48,10 @@ impl Scene {
         let subject = nominal.drawn(&setup.mismatch, &mut rng.fork());
         let demand = world.gait_demand;
         let mut motion = match setup.experiment {
-            Experiment::Gait => Motion::Gait(Gait::new(rng.fork(), demand.speed_class, demand.stride_s as f64, setup.stride_variability)),
+            Experiment::Gait => Motion::Gait(
+                Gait::new(rng.fork(), demand.speed_class, demand.stride_s as f64, setup.stride_variability)
+                    .with_hip_adduction(setup.hip_adduction_rad),
+            ),
             Experiment::Free => {
                 let modes = world.modes.len();
                 let chain = world.chain.iter().take(modes).map(|row| row[..modes].iter().map(|&p| p as f64).collect()).collect();
@@ -120,5 +123,5 @@ fn segment_pose(m: &MotionSample, s: &State, yaw_rate: f64) -> SegmentPose {
     let shank = thigh + s.phi_h;
     let foot = shank - m.ankle[0];
     let (dthigh, dshank) = (-m.hip[1], -m.hip[1] + s.dphi_h);
-    SegmentPose { angle: [thigh, shank, foot], rate: [dthigh, dshank, dshank - m.ankle[1]], yaw_rate }
+    SegmentPose { angle: [thigh, shank, foot], rate: [dthigh, dshank, dshank - m.ankle[1]], yaw_rate, roll: m.hip_adduction }
 }

@@ -32,6 +32,9 @@ pub struct SegmentPose {
     /// out of the sagittal plane, it reaches every gyro as
     /// `R_y(a)ᵀ ψ̇ e_z = ψ̇ (−sin a, 0, cos a)` (gravity does not see it).
     pub yaw_rate: f64,
+    /// The whole leg's roll about the forward axis at the hip (ad/abduction)
+    /// and its rate [rad, rad/s]: each segment's attitude is `R_x(r) R_y(a)`.
+    pub roll: [f64; 2],
 }
 
 /// Lengths and mount points [m] (adult of 1.75 m: Winter's segment ratios).
@@ -122,6 +125,24 @@ pub fn mount_positions(geo: &Geometry, angle: &[f64; IMUS]) -> [[f64; 2]; IMUS] 
     ]
 }
 
+/// The mount positions rolled by `roll` about the forward (x) axis at the hip:
+/// `R_x(r) (x, 0, z)`.
+pub fn rolled(p: &[[f64; 2]; IMUS], roll: f64) -> [[f64; 3]; IMUS] {
+    let (c, s) = (roll.cos(), roll.sin());
+    p.map(|[x, z]| [x, -s * z, c * z])
+}
+
+/// Accelerometer reading (sensor frame `R_x(r) R_y(a)`) of a segment whose
+/// mount accelerates by `acc` (x, y, z) in the world.
+pub fn specific_force_3d(a: f64, roll: f64, acc: [f64; 3]) -> [f64; 3] {
+    let f = [acc[0], acc[1], acc[2] + GRAVITY];
+    // R_x(r)ᵀ, then R_y(a)ᵀ.
+    let (cr, sr) = (roll.cos(), roll.sin());
+    let g = [f[0], cr * f[1] + sr * f[2], -sr * f[1] + cr * f[2]];
+    let (ca, sa) = (a.cos(), a.sin());
+    [ca * g[0] - sa * g[2], g[1], sa * g[0] + ca * g[2]]
+}
+
 /// Accelerometer reading (sensor frame) of a segment at angle `a` whose
 /// mount accelerates by `acc` (x, z) in the world.
 pub fn specific_force(a: f64, acc: [f64; 2]) -> [f64; 3] {
@@ -142,7 +163,7 @@ pub struct Sensors {
     /// The F/T sensor's own first-order low-pass: cut-off [Hz] (0: none) and state.
     ft_cutoff_hz: f64,
     ft_filtered: Option<f64>,
-    history: [Option<[[f64; 2]; IMUS]>; 2],
+    history: [Option<[[f64; 3]; IMUS]>; 2],
     imu_period_us: u64,
     next_imu_us: u64,
 }
@@ -186,29 +207,31 @@ impl Sensors {
     /// Read every sensor at `now_us` (one control tick of `dt` after the
     /// last read); `drive_enabled`: what the drive's statusword reports.
     pub fn read(&mut self, now_us: u64, dt: f64, p: &Physics, s: &State, pose: &SegmentPose, drive_enabled: bool) -> LegInputs {
-        let positions = mount_positions(&self.geo, &pose.angle);
+        let positions = rolled(&mount_positions(&self.geo, &pose.angle), pose.roll[0]);
         let acc = match self.history {
             [Some(p1), Some(p2)] => {
-                let mut a = [[0.0; 2]; IMUS];
+                let mut a = [[0.0; 3]; IMUS];
                 for i in 0..IMUS {
-                    for j in 0..2 {
+                    for j in 0..3 {
                         a[i][j] = (positions[i][j] - 2.0 * p1[i][j] + p2[i][j]) / (dt * dt);
                     }
                 }
                 a
             }
-            _ => [[0.0; 2]; IMUS],
+            _ => [[0.0; 3]; IMUS],
         };
         self.history = [Some(positions), self.history[0]];
         let mut imu = [None; IMUS];
         if now_us >= self.next_imu_us {
             self.next_imu_us = now_us + self.imu_period_us;
             for (i, slot) in imu.iter_mut().enumerate() {
-                let f = specific_force(pose.angle[i], acc[i]);
+                let (a, [roll, roll_rate]) = (pose.angle[i], pose.roll);
+                let f = specific_force_3d(a, roll, acc[i]);
                 let mut gyro = [0.0f32; 3];
                 let mut accel = [0.0f32; 3];
-                let a = pose.angle[i];
-                let body = [-a.sin() * pose.yaw_rate, pose.rate[i], a.cos() * pose.yaw_rate];
+                // ω_body = R_y(a)ᵀ (R_x(r)ᵀ ψ̇ e_z + ṙ e_x) + ȧ e_y.
+                let w = [roll_rate, roll.sin() * pose.yaw_rate, roll.cos() * pose.yaw_rate];
+                let body = [a.cos() * w[0] - a.sin() * w[2], pose.rate[i] + w[1], a.sin() * w[0] + a.cos() * w[2]];
                 for k in 0..3 {
                     let rate = body[k];
                     gyro[k] = (rate + self.gyro_bias[i][k] + self.cfg.gyro_noise * self.rng.normal()) as f32;
@@ -276,6 +299,42 @@ mod tests {
         assert!((angle as f64 - knee).abs() < 1e-6, "{angle}");
     }
 
+    /// A leg held still, rolled out of the sagittal plane (hip abducted):
+    /// the accelerometers read gravity in the frames `R_x(r) R_y(a)` — the
+    /// oracle is the rotation matrix written out, not the code's composition —
+    /// and the estimator's knee angle (swing–twist about the knee axis)
+    /// still reads the flexion, not the roll.
+    #[test]
+    fn a_rolled_leg_reads_gravity_in_its_rolled_frames_and_the_knee_ignores_the_roll() {
+        use exo_runtime::core::estimator::ImuFilter;
+        use exo_runtime::core::settings::EstimatorConfig;
+        let (roll, thigh, knee) = (0.12f64, -0.3f64, 0.6f64);
+        let pose = SegmentPose { angle: [thigh, thigh + knee, thigh + knee], rate: [0.0; 3], yaw_rate: 0.0, roll: [roll, 0.0] };
+        let mut s = Sensors::new(SensorConfig::ideal(), Geometry::default(), 200.0, Rng::new(3));
+        let p = Physics::table_one(1.0, 1.0);
+        let mut filters = [ImuFilter::new(); 2];
+        let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper-physical.gains")).unwrap();
+        let cfg: EstimatorConfig = exo_runtime::decode(&bytes).unwrap().estimator;
+        for k in 0..4000u64 {
+            let imu = s.read(k * 5000, 0.005, &p, &State::default(), &pose, false).imu;
+            for (i, f) in filters.iter_mut().enumerate() {
+                if let Some(m) = imu[i] {
+                    if k == 3999 {
+                        // g in the sensor frame: (R_x(r) R_y(a))ᵀ e_z g, written out.
+                        let a = pose.angle[i];
+                        let expected = [-a.sin() * roll.cos(), roll.sin(), a.cos() * roll.cos()].map(|c| c * GRAVITY);
+                        for c in 0..3 {
+                            assert!((m.acc[c] as f64 - expected[c]).abs() < 1e-3, "IMU {i}: {:?} vs {expected:?}", m.acc);
+                        }
+                    }
+                    f.update(&cfg, &m.gyro, &m.acc, 0.005);
+                }
+            }
+        }
+        let est = joint_angle(&filters[0].attitude(), &filters[1].attitude(), &cfg.joint_axis[0]) as f64;
+        assert!((est - knee).abs() < 0.01, "knee {est} vs {knee} with the leg rolled {roll} rad");
+    }
+
     #[test]
     fn mount_accelerations_of_a_uniformly_rotating_thigh_are_centripetal() {
         // Thigh spinning at ω about the fixed hip: |p̈| = ω² r toward the hip.
@@ -286,7 +345,7 @@ mod tests {
         let mut last = None;
         for k in 0..5u64 {
             let a = w * k as f64 * dt;
-            let pose = SegmentPose { angle: [a, a, a], rate: [w, w, w], yaw_rate: 0.0 };
+            let pose = SegmentPose { angle: [a, a, a], rate: [w, w, w], yaw_rate: 0.0, roll: [0.0; 2] };
             last = s.read(k * 1000, dt, &p, &State::default(), &pose, false).imu[0];
         }
         // The acceleration used at k = 4 is the second difference centred on k = 3.

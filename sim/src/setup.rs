@@ -48,6 +48,10 @@ pub struct Setup {
     /// The wearer's shank has its mass and inertia (Winter's table); off:
     /// the paper's massless human.
     pub human_inertia: bool,
+    /// Hip ad/abduction in gait, ± this [rad] once per stride: the whole leg
+    /// rolls out of the sagittal plane (the IMUs see it; the robot's
+    /// dynamics stay sagittal). 0: planar.
+    pub hip_adduction_rad: f64,
 }
 
 impl Setup {
@@ -73,6 +77,7 @@ impl Setup {
             bus: false,
             delay_ticks: None,
             human_inertia: true,
+            hip_adduction_rad: 0.0,
         }
     }
 }

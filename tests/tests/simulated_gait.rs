@@ -110,3 +110,53 @@ fn the_loop_runs_over_the_simulated_can_bus() {
     assert!((7.0..9.5).contains(&per_tick), "{per_tick} frames per tick");
     assert!((t.bits as f64 / t.ticks as f64) < 0.2 * 5000.0, "bus load under 20 % of 1 Mbit/s");
 }
+
+/// The project's claim about switching, as a tested fact (#18, #12): on the
+/// physical world the five-mode design and one LQR for the mean human give
+/// the same interaction torque within 5 % (measured, 4 subjects × 20 s:
+/// see the printed figures). Neither may stop, or it is not a comparison.
+/// If a design makes the switching pay, this is the test whose claim changes.
+#[test]
+fn switching_between_modes_buys_nothing_yet_on_the_physical_world() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.toml");
+    let subject = exo_synth::params::Subject::load(&path).unwrap();
+    let g = paper_gains();
+    let mut notes = Vec::new();
+    let lineup = exo_lab::simulate::lineup(&g, Some(&subject), &mut notes);
+    let single = lineup.iter().find(|e| e.name == "single-mode").unwrap_or_else(|| panic!("no single-mode ablation: {notes:?}"));
+    assert_eq!(single.gains.modes.len(), 1, "the ablation has one mode");
+    let (mut sum_markovian, mut sum_single) = (0.0, 0.0);
+    for seed in 1..=4 {
+        let setup = Setup::new(Experiment::Gait, 20.0, seed);
+        let m = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
+        let s = run(&g, &single.gains, &setup, single.actuation);
+        assert!(m.stop.is_none() && s.stop.is_none(), "seed {seed}: a run stopped: {:?} {:?}", m.stop, s.stop);
+        println!("seed {seed}: τ_i RMS markovian {:.3} Nm, single-mode {:.3} Nm", m.metrics.tau_i.rms(), s.metrics.tau_i.rms());
+        sum_markovian += m.metrics.tau_i.rms();
+        sum_single += s.metrics.tau_i.rms();
+    }
+    let ratio = sum_single / sum_markovian;
+    println!("single-mode / markovian: {ratio:.3}");
+    assert!((ratio - 1.0).abs() < 0.05, "single-mode / markovian τ_i RMS = {ratio:.3}: the switching now matters; update the claim");
+}
+
+/// Out of the sagittal plane (#18): the hip ad/abducts ±0.09 rad per stride
+/// (Perry & Burnfield 2010) on top of the pelvis's yaw. The IMUs see the
+/// roll; the knee estimate, the detector and the loop must not.
+/// Bars from planar walking (knee RMSE 0.008 rad, agreement 97 %), with room.
+#[test]
+fn the_knee_estimate_and_the_loop_ignore_hip_adduction() {
+    let g = paper_gains();
+    let setup = Setup { hip_adduction_rad: 0.09, ..Setup::new(Experiment::Gait, 20.0, 1) };
+    let r = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    assert!(r.stop.is_none(), "{:?}", r.stop);
+    println!(
+        "hip adduction 0.09 rad: knee RMSE {:.4} rad, agreement {:.3}, τ_i RMS {:.2} Nm",
+        r.metrics.knee_error.rms(),
+        r.metrics.phase_agreement.mean(),
+        r.metrics.tau_i.rms()
+    );
+    assert!(r.metrics.knee_error.rms() < 0.02, "knee estimate RMSE {}", r.metrics.knee_error.rms());
+    assert!(r.metrics.phase_agreement.mean() > 0.9, "phase agreement {}", r.metrics.phase_agreement.mean());
+    assert!(r.metrics.tau_i.rms() < 2.0, "τ_i RMS {}", r.metrics.tau_i.rms());
+}

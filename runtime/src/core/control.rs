@@ -345,6 +345,22 @@ mod tests {
         assert_eq!(o.x[4], 0.3, "φ_r is in the state but its gain is 0");
     }
 
+    /// A held tick repeats the last command exactly, reports it as its own
+    /// unlimited value (nothing was limited), and leaves the integral alone.
+    #[test]
+    fn hold_repeats_the_last_command_and_keeps_the_integral() {
+        let g = paper();
+        let mut c = Controller::new(ControllerKind::Markovian);
+        let m = Measured { tau_r: 0.5, motor_velocity: 3.0, tau_i: 0.4, ..at_rest() };
+        let first = c.step(&g, 1, &m);
+        let integral = c.integral();
+        let held = c.hold();
+        assert_eq!(held.command, first.command);
+        assert_eq!(held.unlimited, first.command, "the held command is what was asked for");
+        assert!(!held.limited);
+        assert_eq!(c.integral(), integral, "a held tick integrates nothing");
+    }
+
     #[test]
     fn saturation_and_slew_bound_every_command() {
         let g = paper();

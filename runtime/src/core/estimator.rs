@@ -323,6 +323,11 @@ pub fn joint_angle(proximal: &Quat, distal: &Quat, axis: &[f32; 3]) -> f32 {
     2.0 * atan2f(along, sign * rel[0])
 }
 
+/// The component of `v` along `axis` (a unit vector): a gyro's rate about a joint axis.
+pub fn along(v: &[f32; 3], axis: &[f32; 3]) -> f32 {
+    v[0] * axis[0] + v[1] * axis[1] + v[2] * axis[2]
+}
+
 /// Joint angular velocity about `axis`: `R(q_rel) ω_distal − ω_proximal`,
 /// both expressed in the proximal frame, projected on the axis; `q_rel` the
 /// same heading-free relative rotation as [`joint_angle`]'s (each IMU's
@@ -330,7 +335,7 @@ pub fn joint_angle(proximal: &Quat, distal: &Quat, axis: &[f32; 3]) -> f32 {
 pub fn joint_velocity(proximal: &Quat, distal: &Quat, gyro_proximal: &[f32; 3], gyro_distal: &[f32; 3], axis: &[f32; 3]) -> f32 {
     let rel = mul(&conj(&without_heading(proximal)), &without_heading(distal));
     let w = rotate(&rel, gyro_distal);
-    (w[0] - gyro_proximal[0]) * axis[0] + (w[1] - gyro_proximal[1]) * axis[1] + (w[2] - gyro_proximal[2]) * axis[2]
+    along(&[w[0] - gyro_proximal[0], w[1] - gyro_proximal[1], w[2] - gyro_proximal[2]], axis)
 }
 
 /// Three-point backward difference `(3x_n − 4x_{n−1} + x_{n−2}) / (2 T_s)`.
@@ -374,6 +379,68 @@ mod tests {
     fn inclination_error_deg(est: &Quat, truth: &Quat) -> f32 {
         let d = mul(est, &conj(truth));
         2.0 * libm::acosf(sqrtf(d[0] * d[0] + d[3] * d[3]).min(1.0)).to_degrees()
+    }
+
+    /// Oracle: central differences of the objective `½|R(q)ᵀ e_z − â|²` in
+    /// each quaternion component, the vertical computed from the rotation
+    /// itself (not from the gradient's own expression).
+    #[test]
+    fn the_gravity_gradient_is_the_objective_s_derivative() {
+        let objective = |q: &Quat, a: &[f32; 3]| -> f64 {
+            let up = rotate(&conj(q), &[0.0, 0.0, 1.0]);
+            (0..3).map(|i| 0.5 * ((up[i] - a[i]) as f64).powi(2)).sum()
+        };
+        let q = normalized(&[0.8, 0.3, -0.4, 0.2]);
+        let a = {
+            let v = [0.3f32, -0.5, 0.8];
+            let n = norm3(&v);
+            [v[0] / n, v[1] / n, v[2] / n]
+        };
+        let g = gravity_gradient(&q, &a);
+        // The objective as written in Madgwick's form holds for unit q only
+        // along the sphere; compare the derivative of his polynomial form,
+        // which R(q)ᵀ e_z equals for unit q, at the unnormalised perturbation.
+        let poly = |q: &Quat| -> f64 {
+            let [q0, q1, q2, q3] = q.map(|v| v as f64);
+            let f = [
+                2.0 * (q1 * q3 - q0 * q2) - a[0] as f64,
+                2.0 * (q0 * q1 + q2 * q3) - a[1] as f64,
+                2.0 * (0.5 - q1 * q1 - q2 * q2) - a[2] as f64,
+            ];
+            0.5 * (f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        };
+        assert!((poly(&q) - objective(&q, &a)).abs() < 1e-6, "the polynomial is the objective on the unit sphere");
+        let h = 1e-3f32;
+        for i in 0..4 {
+            let (mut up, mut down) = (q, q);
+            up[i] += h;
+            down[i] -= h;
+            let numeric = (poly(&up) - poly(&down)) / (2.0 * h as f64);
+            assert!((g[i] as f64 - numeric).abs() < 1e-3, "component {i}: {} vs {numeric}", g[i]);
+        }
+    }
+
+    #[test]
+    fn along_projects_on_every_axis() {
+        let v = [1.0f32, -2.0, 3.0];
+        assert_eq!([along(&v, &[1.0, 0.0, 0.0]), along(&v, &[0.0, 1.0, 0.0]), along(&v, &[0.0, 0.0, 1.0])], v);
+        let d = core::f32::consts::FRAC_1_SQRT_2;
+        assert!((along(&v, &[d, d, 0.0]) - (-d)).abs() < 1e-6);
+    }
+
+    /// A hinge about x (not the usual y): the distal segment turns at 0.7 rad/s
+    /// about x relative to the proximal one, which itself spins about x and z.
+    #[test]
+    fn joint_velocity_about_any_axis_is_the_relative_rate() {
+        let proximal = from_rotation_vector(&[0.2, 0.0, 0.0]);
+        let distal = mul(&proximal, &from_rotation_vector(&[0.5, 0.0, 0.0]));
+        let w_prox = [0.4f32, 0.0, 0.3];
+        // ω_distal in its own frame: R(rel)ᵀ ω_prox + the hinge's rate.
+        let rel = from_rotation_vector(&[0.5, 0.0, 0.0]);
+        let carried = rotate(&conj(&rel), &w_prox);
+        let w_dist = [carried[0] + 0.7, carried[1], carried[2]];
+        let v = joint_velocity(&proximal, &distal, &w_prox, &w_dist, &[1.0, 0.0, 0.0]);
+        assert!((v - 0.7).abs() < 1e-4, "{v}");
     }
 
     #[test]

@@ -508,3 +508,20 @@ pub fn validate_sections(
     c.validate()?;
     p.validate()
 }
+
+#[cfg(test)]
+mod tests {
+    /// The gait fractions' open bounds: equality is refused, a hair inside passes.
+    #[test]
+    fn gait_fractions_refuse_their_bounds_exactly() {
+        let ok = crate::core::paper().gait;
+        assert_eq!(ok.validate(), Ok(()));
+        let field = |c: super::GaitConfig| c.validate().err().map(|v| v.field);
+        assert_eq!(field(super::GaitConfig { mst_end_fraction: 1.0, ..ok }), Some("gait.mst_end_fraction"));
+        assert_eq!(field(super::GaitConfig { mst_end_fraction: 0.999, ..ok }), None);
+        assert_eq!(field(super::GaitConfig { lr_end_fraction: ok.mst_end_fraction, ..ok }), Some("gait.lr_end_fraction"));
+        assert_eq!(field(super::GaitConfig { lr_end_fraction: 0.0, ..ok }), Some("gait.lr_end_fraction"));
+        assert_eq!(field(super::GaitConfig { isw_end_fraction: 1.0, ..ok }), Some("gait.isw_end_fraction"));
+        assert_eq!(field(super::GaitConfig { isw_end_fraction: 0.0, ..ok }), Some("gait.isw_end_fraction"));
+    }
+}

@@ -6,7 +6,7 @@
 //! runs one [`Leg`] per leg with the same artifact.
 
 use crate::core::control::{ControlOutput, Controller, ControllerKind, Measured};
-use crate::core::estimator::{joint_angle, joint_velocity, BackwardDifference, ImuFilter, Quat};
+use crate::core::estimator::{along, joint_angle, joint_velocity, BackwardDifference, ImuFilter, Quat};
 use crate::core::gains::CheckedGains;
 use crate::core::gait::{GaitDetector, GaitOutput, GaitSample, Phase};
 use crate::core::supervisor::{self, Decision, Source, State, Supervisor};
@@ -203,10 +203,7 @@ impl Leg {
         // The thigh against the (heading-free) earth frame, about the knee's axis.
         let a = &axes[0];
         let thigh_angle = joint_angle(&[1.0, 0.0, 0.0, 0.0], &q[0], a);
-        let thigh_rate = {
-            let w = gyro(0);
-            w[0] * a[0] + w[1] * a[1] + w[2] * a[2]
-        };
+        let thigh_rate = along(&gyro(0), a);
         let alpha = crate::core::control::lowpass_alpha(g.outer.derivative_cutoff_hz, g.ts_s);
         let thigh_accel = self.thigh_acceleration.update(thigh_rate, alpha, g.ts_s);
         (q, knee_angle, knee_velocity, ankle_acceleration, [thigh_angle, thigh_rate, thigh_accel])
@@ -248,11 +245,7 @@ impl Leg {
         }
         let settle_us = (g.estimator.settle_s * 1e6) as u64;
         let estimator_settled = self.first_imu_us.is_some_and(|t| now_us.saturating_sub(t) >= settle_us);
-        let foot_rate = {
-            let gy = self.last_imu[2].map_or([0.0; 3], |s| s.gyro);
-            let a = &g.estimator.joint_axis[2];
-            gy[0] * a[0] + gy[1] * a[1] + gy[2] * a[2]
-        };
+        let foot_rate = along(&self.last_imu[2].map_or([0.0; 3], |s| s.gyro), &g.estimator.joint_axis[2]);
         if operator.arm && self.supervisor.state() == State::Ready {
             // The stuck-phase timer counts from the arming: the wearer stood
             // still while the leg was disarmed.
