@@ -13,18 +13,26 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::Duration;
 
-fn paper() -> Subject {
-    Subject::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.toml"))).unwrap()
+fn subject(name: &str) -> Subject {
+    Subject::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../gains/{name}.toml"))).unwrap()
 }
 
+/// Table I as printed, and the physical subject (velocity-loop drive and
+/// command delay in the design model: the larger state #12 budgets at 50 ms).
 fn paper_stages(c: &mut Criterion) {
-    let s = paper();
+    for name in ["paper", "paper-physical"] {
+        stages(c, name);
+    }
+}
+
+fn stages(c: &mut Criterion, name: &str) {
+    let s = subject(name);
     let an = design::analyse(&s).unwrap();
     let syn = design::Synthesis::new(&s, &an).unwrap();
     let sol = syn.regulate(Mu::Infinite).unwrap();
     let closed = syn.closed_loops(&sol.k);
     let scale = syn.balancing(&sol);
-    let mut g = c.benchmark_group("paper");
+    let mut g = c.benchmark_group(name);
     g.measurement_time(Duration::from_secs(5)).sample_size(20);
     g.bench_function("model+structure+uncertainty", |b| b.iter(|| design::analyse(black_box(&s)).unwrap()));
     g.bench_function("recursion (lqr, mu=inf)", |b| b.iter(|| syn.regulate(black_box(Mu::Infinite)).unwrap()));

@@ -388,6 +388,48 @@ mod tests {
         }
     }
 
+    /// Eq. (6) with the paper's drive τ_m = B_w ω_m: the command enters
+    /// τ̈_r = K_s φ̈_w − … as K_s N_r B_w / J_w (Table I: 105 · 150 · 0.00287 / 0.47,
+    /// worked by hand: 96.1755 /s²), and nowhere else.
+    #[test]
+    fn the_paper_drive_command_enters_the_sea_torque_row_only() {
+        let c = continuous(&table_one(175.0, 2.0), Variant::Physical);
+        assert!((c.b[(0, 0)] - 96.175_531_9).abs() < 1e-6, "{}", c.b[(0, 0)]);
+        for i in 1..NC {
+            assert_eq!(c.b[(i, 0)], 0.0, "row {i}");
+        }
+    }
+
+    /// Oracle: the undelayed model driven by the delayed input
+    /// `v_k = (1 − f) u_{k−d} + f u_{k−d−1}` (the definition, simulated),
+    /// against the augmented model driven by `u` itself.
+    #[test]
+    fn the_delay_augmented_model_is_the_plant_fed_the_delayed_command() {
+        let base = discrete(&table_one(175.0, 2.0), Variant::Derived, 0.005);
+        let step = |f: &Mat, b: &Mat, x: &[f64], u: f64| -> Vec<f64> {
+            (0..x.len()).map(|i| (0..x.len()).map(|j| f[(i, j)] * x[j]).sum::<f64>() + b[(i, 0)] * u).collect()
+        };
+        let u: Vec<f64> = (0..30).map(|k| ((k * 7919) % 13) as f64 - 6.0).collect();
+        for (ticks, fraction) in [(1, 0.0), (1, 0.3), (2, 0.0), (3, 0.6)] {
+            let aug = with_delay(&base, Delay { ticks, fraction });
+            let (mut x, mut z) = (vec![0.0; N], vec![0.0; N + ticks + 1]);
+            for k in 0..u.len() {
+                let past = |j: usize| if k >= j { u[k - j] } else { 0.0 };
+                let v = (1.0 - fraction) * past(ticks) + fraction * past(ticks + 1);
+                x = step(&base.f, &base.b, &x, v);
+                z = step(&aug.f, &aug.b, &z, u[k]);
+                for i in 0..N {
+                    assert!(
+                        (x[i] - z[i]).abs() <= 1e-9 * (1.0 + x[i].abs()),
+                        "d {ticks} f {fraction} tick {k} state {i}: {} vs {}",
+                        x[i],
+                        z[i]
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn the_folded_outer_law_replaces_the_reference_in_the_integral_row() {
         // e⁺ = e + T_s (τ_r^d − τ_r) with τ_r^d = −c (τ_i + K_d τ̇_i) + f (J_r φ̈_r + B_r φ̇_r),
