@@ -90,6 +90,26 @@ impl OuterLaw {
 }
 
 impl Physical {
+    /// Table I as printed (the paper's drive, no outer law, no delay) with the
+    /// human's `K_h`, `B_h`: the reference case of the model's tests.
+    pub fn table_one(k_h: f64, b_h: f64) -> Physical {
+        Physical {
+            j_r: 0.885,
+            b_r: 60.0,
+            k_s: 105.0,
+            j_w: 0.47,
+            b_w: 0.00287,
+            n_r: 150.0,
+            k_a: 200.0,
+            b_a: 10.0,
+            k_h,
+            b_h,
+            outer: None,
+            drive: DriveDesign::Paper,
+            delay: None,
+        }
+    }
+
     /// The physical parameters of every mode of a subject.
     pub fn of_subject(s: &Subject) -> Vec<Physical> {
         (0..s.n_modes())
@@ -371,21 +391,7 @@ mod tests {
     use super::*;
 
     fn table_one(k_h: f64, b_h: f64) -> Physical {
-        Physical {
-            j_r: 0.885,
-            b_r: 60.0,
-            k_s: 105.0,
-            j_w: 0.47,
-            b_w: 0.00287,
-            n_r: 150.0,
-            k_a: 200.0,
-            b_a: 10.0,
-            k_h,
-            b_h,
-            outer: None,
-            drive: DriveDesign::Paper,
-            delay: None,
-        }
+        Physical::table_one(k_h, b_h)
     }
 
     /// Eq. (6) with the paper's drive τ_m = B_w ω_m: the command enters

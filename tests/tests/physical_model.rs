@@ -8,7 +8,7 @@
 use exo_runtime::core::settings::ModelVariant as Variant;
 use exo_sim::plant::{Drive, Input, Physics, State};
 use exo_sim::rng::Rng;
-use exo_synth::model::{continuous, DriveDesign, Physical};
+use exo_synth::model::{continuous, Physical};
 
 fn quantities(p: &Physics, s: &State, drive: &Drive, u: &Input) -> [f64; 7] {
     let d = p.derivative(drive, s, u);
@@ -30,21 +30,8 @@ fn largest_mismatch(variant: Variant) -> f64 {
     for _ in 0..50 {
         let (k_h, b_h) = (100.0 + 300.0 * rng.uniform(), 1.0 + 3.0 * rng.uniform());
         let physics = Physics::table_one(k_h, b_h);
-        let design = Physical {
-            j_r: 0.885,
-            b_r: 60.0,
-            k_s: 105.0,
-            j_w: 0.47,
-            b_w: 0.00287,
-            n_r: 150.0,
-            k_a: 200.0,
-            b_a: 10.0,
-            k_h,
-            b_h,
-            outer: None,
-            drive: DriveDesign::Paper,
-            delay: None,
-        };
+        // The same Table I in both crates, written independently (sim's Physics, synth's Physical).
+        let design = Physical::table_one(k_h, b_h);
         let drive = Drive::TorqueProportional { b_w: 0.00287 };
         let s = State {
             phi_w: rng.symmetric(),
