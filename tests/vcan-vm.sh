@@ -184,7 +184,7 @@ grep -q 'VM: run2 exit 1' "$out" || fail "run 2: exo-run did not report the bus-
 [[ $(field "$r2" drive_faults) == none_\|_*bus-off* ]] || fail "run 2: the right leg's drive must latch the bus-off, the left one nothing: $(field "$r2" drive_faults)"
 # The left leg should run on; under emulation three real-time processes on
 # two emulated CPUs can starve a sensor past limits.stale_after_s, so this is
-# reported, not required (tests/tests/session.rs checks the legs' independence).
+# reported, not required (sim/tests/session.rs checks the legs' independence).
 [[ $(field "$r2" faults) == none_\|_* ]] || echo "vcan-vm: note: run 2 left leg: $(field "$r2" faults | sed 's/_|_.*//')" >&2
 [ "$(field "$r2" over_limit)" = 0 ] || fail "run 2: setpoints beyond the limit"
 python3 tests/candump_check.py "$work/run1.candump.log"
