@@ -258,6 +258,37 @@ pub fn inspect(path: &Path, json: bool, out: &mut Output) -> Result<u8, Failure>
     Ok(0)
 }
 
+/// `image`: the artifact at `path`, checked as the firmware will check it,
+/// as a partition image `OUT.bin` and `OUT.hex` at `address`.
+pub fn image(path: &Path, out_base: Option<&Path>, address: u32, partition_len: usize, out: &mut Output) -> Result<u8, Failure> {
+    use exo_runtime::core::partition;
+    let bytes = std::fs::read(path).map_err(|e| input(format!("{}: cannot read: {e}", path.display())))?;
+    let d = exo_runtime::core::gains::decode_parts(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
+    let mut part = vec![0u8; partition::LENGTH_PREFIX + bytes.len()];
+    let n = partition::write(&bytes, &mut part).map_err(|e| input(format!("{}: {e}", path.display())))?;
+    if n > partition_len {
+        return Err(input(format!("{}: the image is {n} bytes, over the partition's {partition_len}", path.display())));
+    }
+    let text = crate::image::intel_hex(address, &part[..n])
+        .ok_or_else(|| input(format!("--address {address:#010x}: the image's {n} bytes would pass the end of the address space")))?;
+    let base = out_base.map_or_else(|| path.with_extension(""), Path::to_path_buf);
+    let (bin_path, hex_path) = (base.with_extension("bin"), base.with_extension("hex"));
+    std::fs::write(&bin_path, &part[..n]).map_err(|e| input(format!("{}: cannot write: {e}", bin_path.display())))?;
+    std::fs::write(&hex_path, text).map_err(|e| input(format!("{}: cannot write: {e}", hex_path.display())))?;
+    let signed = match d.origin {
+        exo_runtime::core::artifact::Origin::Unsigned => String::from("unsigned"),
+        exo_runtime::core::artifact::Origin::SignedBy(k) => format!("signed by {}", hex(&k)),
+    };
+    out.line(&format!(
+        "wrote {} and {} ({n} bytes at {address:#010x}..{:#010x}, partition {partition_len} bytes; {} modes, {signed})",
+        bin_path.display(),
+        hex_path.display(),
+        address as u64 + n as u64,
+        d.gains.modes.len()
+    ));
+    Ok(0)
+}
+
 /// `keygen`: a new signing key pair (KEY and KEY.pub).
 pub fn keygen(secret: &Path, comment: &str, out: &mut Output) -> Result<u8, Failure> {
     let public = crate::signing::keygen(secret, comment).map_err(input)?;
@@ -327,7 +358,7 @@ pub fn forward_to_lab(args: &[String]) -> Result<u8, Failure> {
     let command = args.first().map_or("", String::as_str);
     if !LAB_COMMANDS.contains(&command) {
         return Err(input(format!(
-            "unknown command `{command}`: exo-synth has build, check, inspect, diff, schema; the lab (exo-lab) has {} (see --help)",
+            "unknown command `{command}`: exo-synth has build, check, inspect, diff, image, keygen, schema; the lab (exo-lab) has {} (see --help)",
             LAB_COMMANDS.join(", ")
         )));
     }

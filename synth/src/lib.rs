@@ -20,6 +20,7 @@ pub mod cli;
 pub mod dense;
 pub mod design;
 pub mod feasibility;
+pub mod image;
 pub mod lmi;
 pub mod model;
 pub mod params;

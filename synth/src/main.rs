@@ -26,7 +26,7 @@ Exit status: 0 success; 1 refused by a proof (the evidence is printed), or `diff
 difference; 2 bad input or usage; 3 a solver failed numerically (no verdict either way).\n\n\
 The lab's commands (simulate, report, replay, calibrate-gait) are in `exo-lab`; `exo-synth \
 simulate ...` and the others run it from the same folder.",
-    after_help = "Examples:\n  exo-synth build gains/paper.toml          # writes gains/paper.gains\n  exo-synth keygen ~/.exo/lab.key           # a signing key pair (lab.key, lab.key.pub)\n  exo-synth build gains/paper.toml --sign ~/.exo/lab.key   # a signed artifact for exo-run\n  exo-synth check gains/paper.toml -v       # proofs and structure only, nothing written\n  exo-synth inspect gains/paper.gains       # per-mode gain table\n  exo-synth diff gains/paper.toml gains/paper.gains   # rebuild and compare\n  exo-synth schema > schemas/subject.schema.json\n  exo-lab simulate gains/paper.toml         # the paper's gait experiment (the lab)"
+    after_help = "Examples:\n  exo-synth build gains/paper.toml          # writes gains/paper.gains\n  exo-synth keygen ~/.exo/lab.key           # a signing key pair (lab.key, lab.key.pub)\n  exo-synth build gains/paper.toml --sign ~/.exo/lab.key   # a signed artifact for exo-run\n  exo-synth check gains/paper.toml -v       # proofs and structure only, nothing written\n  exo-synth inspect gains/paper.gains       # per-mode gain table\n  exo-synth diff gains/paper.toml gains/paper.gains   # rebuild and compare\n  exo-synth image gains/paper.gains         # paper.bin + paper.hex for the firmware's flash partition\n  exo-synth schema > schemas/subject.schema.json\n  exo-lab simulate gains/paper.toml         # the paper's gait experiment (the lab)"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -93,6 +93,28 @@ enum Command {
         #[arg(long, default_value_t = 0.0)]
         tol: f64,
     },
+    /// Write a flash image of an artifact for a controller's gains partition:
+    /// OUT.bin (the partition's bytes: a 4-byte length, then the artifact)
+    /// and OUT.hex (Intel HEX at the partition's address). The artifact is
+    /// decoded and checked first (framing, CRC, signature, every rule, the
+    /// load-time proof); nothing is written for one the firmware would refuse.
+    #[command(after_help = "Flash it (STM32G474, the firmware in firmware/stm32g4):\n  \
+exo-synth image gains/paper-physical.gains -o target/paper-physical\n  \
+probe-rs download --chip STM32G474RETx --binary-format hex target/paper-physical.hex\n  \
+dfu-util -a 0 -s 0x0807C000 -D target/paper-physical.bin   # over the ROM's USB DFU")]
+    Image {
+        /// Artifact (`.gains`).
+        artifact: PathBuf,
+        /// Output path without extension (default: ARTIFACT without `.gains`).
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+        /// The partition's address (default: the STM32G474 firmware's, 0x0807C000).
+        #[arg(long, value_parser = parse_address, default_value = "0x0807C000")]
+        address: u32,
+        /// The partition's size in bytes (the image must fit).
+        #[arg(long, default_value_t = exo_synth::image::STM32G4_GAINS_LEN)]
+        partition_len: usize,
+    },
     /// Print the JSON Schema of the parameter file.
     Schema,
     /// Commands of the lab (`exo-lab`): simulate, report, replay, calibrate-gait.
@@ -107,12 +129,24 @@ fn run(cli: Cli, out: &mut cli::Output) -> Result<u8, Failure> {
         Command::Check { file, verbose, mu_table, json } => cli::check(&file, verbose, mu_table, json, out),
         Command::Inspect { artifact, json } => cli::inspect(&artifact, json, out),
         Command::Diff { a, b, tol } => cli::diff(&a, &b, tol, out),
+        Command::Image { artifact, out: path, address, partition_len } => {
+            cli::image(&artifact, path.as_deref(), address, partition_len, out)
+        }
         Command::Schema => {
             out.line(&exo_synth::schema_json());
             Ok(0)
         }
         Command::Lab(args) => cli::forward_to_lab(&args),
     }
+}
+
+/// An address in hex (`0x0807C000`) or decimal.
+fn parse_address(s: &str) -> Result<u32, String> {
+    let parsed = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(hex) => u32::from_str_radix(&hex.replace('_', ""), 16),
+        None => s.replace('_', "").parse(),
+    };
+    parsed.map_err(|e| format!("`{s}` is not a 32-bit address (hex with 0x, or decimal): {e}"))
 }
 
 fn main() -> ExitCode {

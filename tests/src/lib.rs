@@ -24,3 +24,14 @@ pub fn shared_data(name: &str) -> Option<PathBuf> {
     eprintln!("SKIPPED: {} is absent (the recordings are not part of the repository)", d.display());
     None
 }
+
+/// Whether the program `name` runs here; when it does not, a SKIPPED
+/// message, or a failure with `EXO_REQUIRE_TOOLS=1` (CI installs its tools).
+pub fn have_tool(name: &str, why: &str) -> bool {
+    let found = std::process::Command::new(name).arg("--version").output().is_ok_and(|o| o.status.success());
+    if !found {
+        assert!(std::env::var_os("EXO_REQUIRE_TOOLS").is_none_or(|v| v != "1"), "`{name}` is missing and EXO_REQUIRE_TOOLS=1 ({why})");
+        eprintln!("SKIPPED: `{name}` is not installed ({why})");
+    }
+    found
+}

@@ -97,3 +97,48 @@ impl LegBus {
         self.drive.tick(now_us, command, enable, out);
     }
 }
+
+/// One leg of the runtime on its bus: the tick every shell runs (exo-run's
+/// session, the firmware, the QEMU check). Frames go in as they arrive
+/// ([`LegRuntime::receive`]); once per tick, the operator's edges in and
+/// the frames to send out ([`LegRuntime::tick`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegRuntime {
+    pub leg: crate::core::tick::Leg,
+    pub bus: LegBus,
+}
+
+impl LegRuntime {
+    pub fn new(g: &CheckedGains, kind: crate::core::control::ControllerKind) -> Self {
+        Self { leg: crate::core::tick::Leg::new(kind), bus: LegBus::new(g) }
+    }
+
+    /// Take one received frame.
+    pub fn receive(&mut self, now_us: u64, f: &RawFrame) {
+        self.bus.receive(now_us, f);
+    }
+
+    /// The CAN controller went bus-off (or the interface failed).
+    pub fn bus_off(&mut self) {
+        self.bus.bus_off();
+    }
+
+    /// One tick at `now_us`: the operator's reset reaches the drive link
+    /// first (the only way out of its fault), then what arrived goes through
+    /// the leg's tick, and this tick's frames for the drive go to `out`.
+    pub fn tick(
+        &mut self,
+        g: &CheckedGains,
+        now_us: u64,
+        operator: crate::core::supervisor::Operator,
+        out: &mut Vec<RawFrame, FRAMES_PER_TICK>,
+    ) -> crate::core::tick::LegOutputs {
+        if operator.reset {
+            self.bus.operator_reset(now_us);
+        }
+        let inputs = self.bus.take_inputs(now_us);
+        let outputs = self.leg.step(g, now_us, &inputs, operator);
+        self.bus.transmit(now_us, outputs.command, outputs.enable_drive, out);
+        outputs
+    }
+}

@@ -1,6 +1,7 @@
 //! The core: what runs on the controller every tick, pure and allocation-free.
 //!
 //! - [`artifact`]: the container format (header, CRC-32C) of a gain artifact;
+//! - [`partition`]: an artifact in a controller's flash partition (length-prefixed);
 //! - [`gains`]: its body, and [`gains::CheckedGains`], the only form the tick takes;
 //! - [`normative`]: normative gait kinematics per speed class (Schwartz 2008), one definition for world, compiler and runtime;
 //! - [`proof`]: the load-time proof of the shipped gains on the design model an artifact carries;
@@ -17,6 +18,7 @@ pub mod estimator;
 pub mod gains;
 pub mod gait;
 pub mod normative;
+pub mod partition;
 pub mod proof;
 pub mod rules;
 pub mod settings;

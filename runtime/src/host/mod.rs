@@ -15,11 +15,11 @@ pub mod stream;
 
 use crate::bus::canopen::{self, RawFrame};
 use crate::bus::drive::{Link, FRAMES_PER_TICK};
-use crate::bus::leg::LegBus;
+use crate::bus::leg::LegRuntime;
 use crate::core::control::ControllerKind;
 use crate::core::gains::CheckedGains;
 use crate::core::supervisor::{Operator, State};
-use crate::core::tick::{Leg, LegOutputs};
+use crate::core::tick::LegOutputs;
 use logs::Logs;
 use std::io;
 use std::string::{String, ToString};
@@ -72,15 +72,10 @@ pub struct Stats {
 }
 
 /// One leg's controller and its bus.
-struct LegState {
-    leg: Leg,
-    bus: LegBus,
-}
-
 /// The runtime on its buses, one tick at a time.
 pub struct Session<'g> {
     gains: &'g CheckedGains,
-    legs: Vec<LegState>,
+    legs: Vec<LegRuntime>,
     dry_run: bool,
     stopping_since: Option<u64>,
     pub stats: Stats,
@@ -93,7 +88,7 @@ impl<'g> Session<'g> {
         let limit_rpm = canopen::rpm_setpoint(gains.limits.max_motor_velocity_rad_s, gains.limits.max_motor_velocity_rad_s).unsigned_abs();
         Self {
             gains,
-            legs: (0..legs).map(|_| LegState { leg: Leg::new(kind), bus: LegBus::new(gains) }).collect(),
+            legs: (0..legs).map(|_| LegRuntime::new(gains, kind)).collect(),
             dry_run,
             stopping_since: None,
             stats: Stats {
@@ -129,25 +124,20 @@ impl<'g> Session<'g> {
                         self.stats.frames_in += 1;
                         self.stats.bits += f.wire_bits();
                         logs.frame(now_us, port.name(), &f);
-                        state.bus.receive(now_us, &f);
+                        state.receive(now_us, &f);
                     }
-                    Ok(Some(Received::BusOff)) => state.bus.bus_off(),
+                    Ok(Some(Received::BusOff)) => state.bus_off(),
                     Ok(None) => break,
                     Err(e) => {
                         self.stats.receive_errors[i] += 1;
                         self.stats.first_drive_fault[i].get_or_insert_with(|| std::format!("{}: {e}", port.name()));
-                        state.bus.bus_off();
+                        state.bus_off();
                         break;
                     }
                 }
             }
-            if operator.reset {
-                state.bus.operator_reset(now_us);
-            }
-            let inputs = state.bus.take_inputs(now_us);
-            let out = state.leg.step(self.gains, now_us, &inputs, operator);
             let mut frames = heapless::Vec::<RawFrame, FRAMES_PER_TICK>::new();
-            state.bus.transmit(now_us, out.command, out.enable_drive, &mut frames);
+            let out = state.tick(self.gains, now_us, operator, &mut frames);
             let mut sent_rpm = 0;
             for f in &frames {
                 if let Some((_, rpm)) = canopen::rpdo1_decode(f, state.bus.drive.node) {
