@@ -423,7 +423,7 @@ pub fn calibrate_labelled(gait: &GaitConfig, rates: &[f32], phases: &[usize], dt
     if let Some(i) = rates.iter().position(|r| !r.is_finite()) {
         return Err(format!("foot rate at sample {i} is not a number"));
     }
-    let gain = exo_runtime::core::gait::smoothing(gait, dt);
+    let gain = exo_runtime::core::gait::smoothing(gait, dt, &mut exo_runtime::core::control::CachedPole::new());
     let mut filtered = Vec::with_capacity(rates.len());
     let mut lp = rates.first().copied().unwrap_or(0.0);
     for &r in rates {

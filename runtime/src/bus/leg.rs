@@ -12,6 +12,18 @@ use crate::core::settings::CanConfig;
 use crate::core::tick::{DriveSample, ForceTorqueSample, ImuSample, LegInputs, LinkSample, MotorVelocitySample, IMUS};
 use heapless::Vec;
 
+/// The motor angle [rad] of an encoder position in counts, in f32 only: whole
+/// turns and the remainder apart, so that the angle keeps its resolution
+/// however far the motor has turned (a product `counts × 2π/N` in f32 would
+/// round the counts beyond 2²⁴).
+pub fn motor_angle(counts: i32, counts_per_rev: u32) -> f32 {
+    // i32 (a hardware division on a Cortex-M; i64 is a library call).
+    let n = counts_per_rev.clamp(1, i32::MAX as u32) as i32;
+    let (turns, rest) = (counts.div_euclid(n), counts.rem_euclid(n));
+    let tau = 2.0 * core::f32::consts::PI;
+    turns as f32 * tau + rest as f32 * (tau / n as f32)
+}
+
 /// The runtime's side of one leg's bus.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LegBus {
@@ -74,10 +86,9 @@ impl LegBus {
         let faulted = self.drive.faulted();
         if fresh || faulted {
             self.drive_sample_seen_us = self.drive.sample_us;
-            let rad_per_count = 2.0 * core::f64::consts::PI / self.can.motor_counts_per_rev as f64;
             out.drive = Some(DriveSample {
                 t_us: self.drive.sample_us.unwrap_or(now_us),
-                motor_position: (counts as f64 * rad_per_count) as f32,
+                motor_position: motor_angle(counts, self.can.motor_counts_per_rev),
                 enabled: self.drive.enabled(),
                 fault: faulted,
             });
@@ -140,5 +151,23 @@ impl LegRuntime {
         let outputs = self.leg.step(g, now_us, &inputs, operator);
         self.bus.transmit(now_us, outputs.command, outputs.enable_drive, out);
         outputs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::motor_angle;
+
+    #[test]
+    fn the_motor_angle_keeps_its_resolution_far_from_zero() {
+        for n in [500u32, 4096, 16384, 65536] {
+            for counts in [0, 1, -1, 12_345, -98_765, 1 << 24, -(1 << 24) - 3, i32::MAX, i32::MIN] {
+                let exact = counts as f64 * 2.0 * core::f64::consts::PI / n as f64;
+                let got = motor_angle(counts, n) as f64;
+                // The f32 rounding of the angle, or a hundredth of a count near zero.
+                let tol = (exact.abs() * 4e-7).max(0.01 * 2.0 * core::f64::consts::PI / n as f64);
+                assert!((got - exact).abs() <= tol, "{counts} counts of {n}: {got} vs {exact}");
+            }
+        }
     }
 }

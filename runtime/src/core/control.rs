@@ -65,6 +65,32 @@ pub fn lowpass_alpha(cutoff_hz: f32, ts: f32) -> f32 {
     libm::expf(-2.0 * core::f32::consts::PI * cutoff_hz * ts)
 }
 
+/// [`lowpass_alpha`] remembered for the last (cutoff, interval): a filter
+/// sees the same sample interval tick after tick, so `expf` (f64 inside
+/// libm, software on a Cortex-M) runs when the interval changes, not every
+/// sample. The same bits as calling it each time.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CachedPole {
+    last: Option<(f32, f32, f32)>,
+}
+
+impl CachedPole {
+    pub const fn new() -> Self {
+        Self { last: None }
+    }
+
+    pub fn at(&mut self, cutoff_hz: f32, ts: f32) -> f32 {
+        match self.last {
+            Some((f, t, pole)) if f == cutoff_hz && t == ts => pole,
+            _ => {
+                let pole = lowpass_alpha(cutoff_hz, ts);
+                self.last = Some((cutoff_hz, ts, pole));
+                pole
+            }
+        }
+    }
+}
+
 /// Motor command limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CommandLimits {
@@ -166,7 +192,7 @@ impl Controller {
     /// Hold the actuator at rest while not running: keeps the filters warm,
     /// the integral and the command at zero.
     pub fn idle(&mut self, g: &CheckedGains, m: &Measured) {
-        let alpha = lowpass_alpha(g.outer.derivative_cutoff_hz, g.ts_s);
+        let alpha = g.derived().derivative_pole;
         self.dtau_i.update(m.tau_i, alpha, g.ts_s);
         self.ddphi_r.update(m.dphi_r, alpha, g.ts_s);
         self.integral = 0.0;
@@ -188,7 +214,7 @@ impl Controller {
     /// out-of-range index keeps the previous mode, or mode 0).
     pub fn step(&mut self, g: &CheckedGains, mode: usize, m: &Measured) -> ControlOutput {
         let ts = g.ts_s;
-        let alpha = lowpass_alpha(g.outer.derivative_cutoff_hz, ts);
+        let alpha = g.derived().derivative_pole;
         let dtau_i = self.dtau_i.update(m.tau_i, alpha, ts);
         let ddphi_r = self.ddphi_r.update(m.dphi_r, alpha, ts);
         let dtau_r = spring_rate(g, m);
@@ -207,10 +233,7 @@ impl Controller {
                 let feedback = m.tau_i + g.derived().outer_kd.get(mode).copied().unwrap_or(0.0) * dtau_i;
                 let link = g.robot.j_r * ddphi_r + g.robot.b_r * m.dphi_r;
                 let r = &g.robot;
-                let thigh = [m.thigh[0] as f64, m.thigh[1] as f64, m.thigh[2] as f64];
-                let hanging =
-                    hanging_torque(r.m_r as f64, r.d_r as f64, r.j_r as f64, g.derived().thigh_length_m as f64, thigh, m.phi_r as f64)
-                        as f32;
+                let hanging = hanging_torque(r.m_r, r.d_r, r.j_r, g.derived().thigh_length_m, m.thigh, m.phi_r);
                 let tau_r_desired = -o.interaction_gain * feedback + o.link_feedforward * link - o.gravity_feedforward * hanging;
                 self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &limits)
             }
@@ -222,7 +245,7 @@ impl Controller {
     /// (the outer loop bypassed; for tests and torque-mode experiments).
     pub fn step_inner(&mut self, g: &CheckedGains, mode: usize, m: &Measured, tau_r_desired: f32) -> ControlOutput {
         let ts = g.ts_s;
-        let alpha = lowpass_alpha(g.outer.derivative_cutoff_hz, ts);
+        let alpha = g.derived().derivative_pole;
         let dtau_i = self.dtau_i.update(m.tau_i, alpha, ts);
         self.ddphi_r.update(m.dphi_r, alpha, ts);
         let dtau_r = spring_rate(g, m);

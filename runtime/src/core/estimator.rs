@@ -22,8 +22,10 @@
 //! earth frame with z up (`v_E = q v_S q*`); the accelerometer measures the
 //! specific force (+9.81 m/s² on the up axis at rest).
 
+use super::control::CachedPole;
+use super::fastmath::{sin_cos, sqrt as sqrtf};
 use super::settings::EstimatorConfig;
-use libm::{atan2f, cosf, expf, sinf, sqrtf};
+use libm::atan2f;
 
 /// A unit quaternion `[w, x, y, z]`.
 pub type Quat = [f32; 4];
@@ -67,8 +69,9 @@ pub fn from_rotation_vector(v: &[f32; 3]) -> Quat {
     if angle < 1e-9 {
         return normalized(&[1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]]);
     }
-    let s = sinf(0.5 * angle) / angle;
-    [cosf(0.5 * angle), v[0] * s, v[1] * s, v[2] * s]
+    let (sin, cos) = sin_cos(0.5 * angle);
+    let s = sin / angle;
+    [cos, v[0] * s, v[1] * s, v[2] * s]
 }
 
 /// `q v q*` for a vector `v`.
@@ -82,10 +85,25 @@ pub fn heading(q: &Quat) -> f32 {
     atan2f(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
 }
 
-/// `q` with its heading removed: `q(−ψ) ⊗ q`, the "remove yaw" step of Algorithm 1.
+/// `q` with its heading removed: `q(−ψ) ⊗ q`, the "remove yaw" step of
+/// Algorithm 1. The half-angle rotation comes from ψ's cosine and sine
+/// (the arguments of [`heading`]'s atan2) by the half-angle formulas, each
+/// branch where it does not cancel, not from atan2 and sin/cos.
 pub fn without_heading(q: &Quat) -> Quat {
-    let psi = heading(q);
-    normalized(&mul(&[cosf(-0.5 * psi), 0.0, 0.0, sinf(-0.5 * psi)], q))
+    let (y, x) = (2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
+    let r = sqrtf(x * x + y * y);
+    // (cos ψ/2, sin ψ/2); ψ = atan2(0, 0) = 0 when the heading is undefined.
+    let (ch, sh) = if !(r > 1e-30) {
+        (1.0, 0.0)
+    } else if x >= 0.0 {
+        let ch = sqrtf(0.5 * (1.0 + x / r));
+        (ch, y / (2.0 * r * ch))
+    } else {
+        // The sign of y, also of a zero: atan2 gives ψ = +π for +0, −π for −0.
+        let sh = sqrtf(0.5 * (1.0 - x / r)).copysign(y);
+        (y / (2.0 * r * sh), sh)
+    };
+    normalized(&mul(&[ch, 0.0, 0.0, -sh], q))
 }
 
 /// The attitude that makes the accelerometer point up, with zero heading.
@@ -121,6 +139,7 @@ fn gravity_gradient(q: &Quat, a: &[f32; 3]) -> Quat {
 struct LowPass3 {
     y: [f32; 3],
     primed: bool,
+    pole: CachedPole,
 }
 
 impl LowPass3 {
@@ -133,7 +152,7 @@ impl LowPass3 {
             self.primed = true;
             return *x;
         }
-        let alpha = 1.0 - expf(-2.0 * core::f32::consts::PI * cutoff_hz * dt);
+        let alpha = 1.0 - self.pole.at(cutoff_hz, dt);
         for i in 0..3 {
             self.y[i] += alpha * (x[i] - self.y[i]);
         }
@@ -188,13 +207,13 @@ impl ImuFilter {
             q: IDENTITY,
             p: 1.0,
             initialised: false,
-            gyro_lp: LowPass3 { y: [0.0; 3], primed: false },
-            acc_lp: LowPass3 { y: [0.0; 3], primed: false },
-            acc_earth_lp: LowPass3 { y: [0.0; 3], primed: false },
+            gyro_lp: LowPass3 { y: [0.0; 3], primed: false, pole: CachedPole::new() },
+            acc_lp: LowPass3 { y: [0.0; 3], primed: false, pole: CachedPole::new() },
+            acc_earth_lp: LowPass3 { y: [0.0; 3], primed: false, pole: CachedPole::new() },
             bias: [0.0; 3],
             rest_s: 0.0,
-            rest_gyro_lp: LowPass3 { y: [0.0; 3], primed: false },
-            rest_acc_lp: LowPass3 { y: [0.0; 3], primed: false },
+            rest_gyro_lp: LowPass3 { y: [0.0; 3], primed: false, pole: CachedPole::new() },
+            rest_acc_lp: LowPass3 { y: [0.0; 3], primed: false, pole: CachedPole::new() },
         }
     }
 
@@ -315,7 +334,18 @@ fn dot4(a: &Quat, b: &Quat) -> f32 {
 /// `q_rel = conj(q_proximal) ⊗ q_distal` (the printed `x^{j+1} ⊗ x^j`
 /// needs the conjugate), projected on the joint axis (swing–twist).
 pub fn joint_angle(proximal: &Quat, distal: &Quat, axis: &[f32; 3]) -> f32 {
-    let rel = mul(&conj(&without_heading(proximal)), &without_heading(distal));
+    angle_about(&relative(&without_heading(proximal), &without_heading(distal)), axis)
+}
+
+/// The relative rotation `conj(q_proximal) ⊗ q_distal` of two heading-free
+/// attitudes ([`without_heading`]): the tick removes each IMU's heading once
+/// and shares the result between the joints and their velocities.
+pub fn relative(proximal_level: &Quat, distal_level: &Quat) -> Quat {
+    mul(&conj(proximal_level), distal_level)
+}
+
+/// [`joint_angle`] of a relative rotation [`relative`].
+pub fn angle_about(rel: &Quat, axis: &[f32; 3]) -> f32 {
     // q and −q are the same rotation: take the one with w ≥ 0, so the angle
     // lies in (−π, π] instead of jumping by 2π with the sign of the product.
     let sign = if rel[0] < 0.0 { -1.0 } else { 1.0 };
@@ -333,8 +363,12 @@ pub fn along(v: &[f32; 3], axis: &[f32; 3]) -> f32 {
 /// same heading-free relative rotation as [`joint_angle`]'s (each IMU's
 /// filter has a heading of its own, unobservable without a magnetometer).
 pub fn joint_velocity(proximal: &Quat, distal: &Quat, gyro_proximal: &[f32; 3], gyro_distal: &[f32; 3], axis: &[f32; 3]) -> f32 {
-    let rel = mul(&conj(&without_heading(proximal)), &without_heading(distal));
-    let w = rotate(&rel, gyro_distal);
+    velocity_about(&relative(&without_heading(proximal), &without_heading(distal)), gyro_proximal, gyro_distal, axis)
+}
+
+/// [`joint_velocity`] of a relative rotation [`relative`].
+pub fn velocity_about(rel: &Quat, gyro_proximal: &[f32; 3], gyro_distal: &[f32; 3], axis: &[f32; 3]) -> f32 {
+    let w = rotate(rel, gyro_distal);
     along(&[w[0] - gyro_proximal[0], w[1] - gyro_proximal[1], w[2] - gyro_proximal[2]], axis)
 }
 
@@ -546,7 +580,7 @@ mod tests {
             f.update(c, &[0.0; 3], &[0.0, 0.0, 9.81], 0.01);
             let mut worst = 0.0f32;
             for k in 0..3000 {
-                let a = 3.0 * sinf(2.0 * core::f32::consts::PI * k as f32 * 0.01);
+                let a = 3.0 * libm::sinf(2.0 * core::f32::consts::PI * k as f32 * 0.01);
                 f.update(c, &[0.0; 3], &[a, 0.0, 9.81], 0.01);
                 if k > 1000 {
                     worst = worst.max(tilt_deg(&f.attitude()));
@@ -628,5 +662,44 @@ mod tests {
         }
         // d/dt 3t² = 6t at t = 9 ts; the 3-point formula is exact for parabolas.
         assert!((last - 6.0 * 9.0 * ts).abs() < 1e-3, "{last}");
+    }
+
+    #[test]
+    fn removing_the_heading_by_half_angles_equals_the_atan2_construction() {
+        // The definition: q(−ψ) ⊗ q with ψ = heading(q), sin and cos in f64.
+        let reference = |q: &Quat| {
+            let psi = heading(q) as f64;
+            let h = [libm::cos(-0.5 * psi) as f32, 0.0, 0.0, libm::sin(-0.5 * psi) as f32];
+            normalized(&mul(&h, q))
+        };
+        let mut seed = 0x9e37_79b9_u32;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            seed as f32 / u32::MAX as f32 * 2.0 - 1.0
+        };
+        let mut cases: heapless::Vec<Quat, 20_100> = heapless::Vec::new();
+        for _ in 0..20_000 {
+            cases.push(normalized(&[next(), next(), next(), next()])).unwrap();
+        }
+        // Headings of exactly 0, ±π/2 and ±π, and a tilt with no heading.
+        for q in [
+            IDENTITY,
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0, -1.0],
+            [core::f32::consts::FRAC_1_SQRT_2, 0.0, 0.0, core::f32::consts::FRAC_1_SQRT_2],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.9, 0.3, 0.1, 0.0],
+        ] {
+            cases.push(normalized(&q)).unwrap();
+        }
+        for q in &cases {
+            let (a, b) = (without_heading(q), reference(q));
+            // q and −q are one rotation.
+            let d = (0..4).map(|i| (a[i] - b[i]).abs()).fold(0.0, f32::max).min((0..4).map(|i| (a[i] + b[i]).abs()).fold(0.0, f32::max));
+            assert!(d < 2e-6, "{q:?}: {a:?} vs {b:?}");
+            assert!(heading(&a).abs() < 1e-3, "{q:?}: heading {} left", heading(&a));
+        }
     }
 }

@@ -275,6 +275,9 @@ pub struct Derived {
     pub ft_residual_alpha: f32,
     /// The wearer's thigh length (Winter, from `wearer`) [m].
     pub thigh_length_m: f32,
+    /// Pole of the controller's derivative filters per tick,
+    /// `exp(−2π outer.derivative_cutoff_hz T_s)`.
+    pub derivative_pole: f32,
 }
 
 /// Gains that passed every rule: the only form the tick takes.
@@ -296,7 +299,8 @@ impl CheckedGains {
         let ft_residual_alpha = 1.0 - libm::expf(-gains.ts_s / gains.limits.ft_residual_time_constant_s);
         let thigh_length_m =
             super::normative::Segments::winter(gains.wearer.mass_kg as f64, gains.wearer.height_m as f64).thigh_length_m as f32;
-        Ok(Self { derived: Derived { outer_kd, stale_us, ft_residual_alpha, thigh_length_m }, gains })
+        let derivative_pole = super::control::lowpass_alpha(gains.outer.derivative_cutoff_hz, gains.ts_s);
+        Ok(Self { derived: Derived { outer_kd, stale_us, ft_residual_alpha, thigh_length_m, derivative_pole }, gains })
     }
 
     pub fn derived(&self) -> &Derived {
@@ -348,10 +352,43 @@ pub struct Decoded<'a> {
 /// [`decode`], keeping the proof section, digest and origin.
 pub fn decode_parts(bytes: &[u8]) -> Result<Decoded<'_>, ArtifactError> {
     let opened = artifact::open(bytes)?;
-    let (gains, proof) = postcard::take_from_bytes::<Gains>(opened.body).map_err(|_| ArtifactError::Malformed)?;
-    let gains = CheckedGains::new(gains)?;
-    super::proof::verify(&gains, proof).map_err(ArtifactError::Unproven)?;
+    let mut slot = None;
+    let proof = load(opened.body, &mut slot)?;
+    let gains = slot.ok_or(ArtifactError::Malformed)?;
     Ok(Decoded { gains, proof, digest: opened.digest, origin: opened.origin })
+}
+
+/// [`decode`] into `slot`, where the gains stay (a microcontroller's
+/// static): no copy of them is on the stack while the load-time proof
+/// runs, so the decode's stack is the parse's or the proof's, not both.
+/// On any refusal `slot` is left empty.
+pub fn decode_into<'s>(bytes: &[u8], slot: &'s mut Option<CheckedGains>) -> Result<&'s CheckedGains, ArtifactError> {
+    *slot = None;
+    let opened = artifact::open(bytes)?;
+    load(opened.body, slot)?;
+    slot.as_ref().ok_or(ArtifactError::Malformed)
+}
+
+/// Parse, check and prove `body` into `slot`; the proof section.
+fn load<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], ArtifactError> {
+    let proof = parse_into(body, slot)?;
+    let verdict = match slot {
+        Some(gains) => super::proof::verify(gains, proof).map_err(ArtifactError::Unproven),
+        None => Err(ArtifactError::Malformed),
+    };
+    if verdict.is_err() {
+        *slot = None;
+    }
+    verdict.map(|()| proof)
+}
+
+/// The parse and the rules, in a frame of their own that has returned
+/// before the proof runs.
+#[inline(never)]
+fn parse_into<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], ArtifactError> {
+    let (gains, proof) = postcard::take_from_bytes::<Gains>(body).map_err(|_| ArtifactError::Malformed)?;
+    *slot = Some(CheckedGains::new(gains)?);
+    Ok(proof)
 }
 
 /// The provenance digest stored in a (checksum-valid) artifact's header.

@@ -102,6 +102,7 @@ pub struct GaitDetector {
     rate_lp: f32,
     last_rate: f32,
     primed: bool,
+    pole: crate::core::control::CachedPole,
 }
 
 impl Default for GaitDetector {
@@ -129,6 +130,7 @@ impl GaitDetector {
             rate_lp: 0.0,
             last_rate: 0.0,
             primed: false,
+            pole: crate::core::control::CachedPole::new(),
         }
     }
 
@@ -228,7 +230,7 @@ impl GaitDetector {
     /// Foot-gyro events; the other boundaries timed from them.
     fn robust(&mut self, cfg: &GaitConfig, s: &GaitSample, dt: f32) -> Option<Phase> {
         // Low-pass the foot rate to the loop.
-        let alpha = smoothing(cfg, dt);
+        let alpha = smoothing(cfg, dt, &mut self.pole);
         if !self.primed {
             self.rate_lp = s.foot_rate;
             self.last_rate = s.foot_rate;
@@ -281,10 +283,11 @@ impl GaitDetector {
 }
 
 /// Gain of the detector's first-order input low-pass for one sample of `dt`
-/// (`x_lp += gain (x − x_lp)`); 1 when the filter is off.
-pub fn smoothing(cfg: &GaitConfig, dt: f32) -> f32 {
+/// (`x_lp += gain (x − x_lp)`); 1 when the filter is off. `pole` keeps the
+/// last interval's exponential.
+pub fn smoothing(cfg: &GaitConfig, dt: f32, pole: &mut crate::core::control::CachedPole) -> f32 {
     if cfg.accel_lowpass_hz > 0.0 {
-        1.0 - libm::expf(-2.0 * core::f32::consts::PI * cfg.accel_lowpass_hz * dt)
+        1.0 - pole.at(cfg.accel_lowpass_hz, dt)
     } else {
         1.0
     }

@@ -9,12 +9,14 @@
 //! - [`settings`] and [`rules`]: the runtime's settings and their rules, one definition each;
 //! - [`estimator`] (Algorithm 1), [`gait`] (Algorithm 2), [`control`] (the
 //!   cascade of eq. 18 and the Markovian inner loop), [`supervisor`];
+//! - [`fastmath`]: the f32 sine, cosine and square root the tick uses (no f64 on the FPU-less-for-double MCU);
 //! - [`tick`]: one leg's 5 ms tick, composing them.
 
 pub mod actuator;
 pub mod artifact;
 pub mod control;
 pub mod estimator;
+pub mod fastmath;
 pub mod gains;
 pub mod gait;
 pub mod normative;

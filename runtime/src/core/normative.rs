@@ -360,11 +360,36 @@ pub const GRAVITY: f64 = 9.80665;
 /// `−m g d sin(θ_t + φ) − m d l_t (θ̈_t cos φ + θ̇_t² sin φ) − j θ̈_t`.
 /// A planar pendulum on a rotating pivot: the ground contact of the foot
 /// and the hip's own translation are not in it.
-pub fn hanging_torque(m: f64, d: f64, j: f64, thigh_length: f64, thigh: [f64; 3], knee: f64) -> f64 {
+/// Generic over [`Real`]: the compiler's feasibility check takes it in f64,
+/// the tick in f32 (no double arithmetic on the controller, #16).
+pub fn hanging_torque<R: Real>(m: R, d: R, j: R, thigh_length: R, thigh: [R; 3], knee: R) -> R {
     let [theta, rate, accel] = thigh;
-    -m * GRAVITY * d * libm::sin(theta + knee)
-        - m * d * thigh_length * (accel * libm::cos(knee) + rate * rate * libm::sin(knee))
-        - j * accel
+    let (sin_knee, cos_knee) = knee.sin_cos();
+    let g = R::GRAVITY;
+    -(m * g * d * (theta + knee).sin_cos().0) - m * d * thigh_length * (accel * cos_knee + rate * rate * sin_knee) - j * accel
+}
+
+/// The arithmetic [`hanging_torque`] needs: f64 with libm, f32 with
+/// [`super::fastmath`] (f32 operations only).
+pub trait Real:
+    Copy + core::ops::Add<Output = Self> + core::ops::Sub<Output = Self> + core::ops::Mul<Output = Self> + core::ops::Neg<Output = Self>
+{
+    const GRAVITY: Self;
+    fn sin_cos(self) -> (Self, Self);
+}
+
+impl Real for f64 {
+    const GRAVITY: f64 = GRAVITY;
+    fn sin_cos(self) -> (f64, f64) {
+        (libm::sin(self), libm::cos(self))
+    }
+}
+
+impl Real for f32 {
+    const GRAVITY: f32 = GRAVITY as f32;
+    fn sin_cos(self) -> (f32, f32) {
+        super::fastmath::sin_cos(self)
+    }
 }
 
 #[cfg(test)]
@@ -414,24 +439,27 @@ mod tests {
 
     #[test]
     fn the_hanging_torque_is_a_pendulum_on_a_swinging_pivot() {
+        // f32, as the tick computes it; the analytic values in f64.
+        let (m, d, j, l) = (4.0f32, 0.25f32, 0.43f32, 0.43f32);
+        let close = |t: f32, want: f64| (t as f64 - want).abs() < 2e-6 * want.abs().max(1.0);
+        let mgd = 4.0 * GRAVITY * 0.25;
         // At rest, thigh vertical: −m g d sin φ.
-        let (m, d, j, l) = (4.0, 0.25, 0.43, 0.43);
         let t = hanging_torque(m, d, j, l, [0.0, 0.0, 0.0], 0.3);
-        assert!((t + m * GRAVITY * d * 0.3f64.sin()).abs() < 1e-12);
+        assert!(close(t, -mgd * 0.3f64.sin()), "{t}");
         // The thigh tilted by θ: gravity sees θ + φ.
         let t = hanging_torque(m, d, j, l, [0.2, 0.0, 0.0], 0.3);
-        assert!((t + m * GRAVITY * d * 0.5f64.sin()).abs() < 1e-12);
+        assert!(close(t, -mgd * 0.5f64.sin()), "{t}");
         // The thigh spinning at ω about the hip, knee straight: no torque from
         // the centripetal pull (it points along the shank), −J θ̈ from its angular acceleration.
         let t = hanging_torque(m, d, j, l, [0.0, 3.0, 0.0], 0.0);
-        assert!(t.abs() < 1e-12, "{t}");
+        assert!(t.abs() < 1e-6, "{t}");
         let t = hanging_torque(m, d, j, l, [0.0, 0.0, 2.0], 0.0);
-        assert!((t - (-m * d * l * 2.0 - j * 2.0)).abs() < 1e-12, "{t}");
+        assert!(close(t, -(4.0 * 0.25 * 0.43 * 2.0) - 0.43 * 2.0), "{t}");
         // Knee bent 90°: the centripetal pull is now across the shank.
-        let t = hanging_torque(0.0, d, 0.0, l, [0.0, 3.0, 0.0], core::f64::consts::FRAC_PI_2);
-        assert!(t.abs() < 1e-12);
-        let t = hanging_torque(m, d, 0.0, l, [-core::f64::consts::FRAC_PI_2, 3.0, 0.0], core::f64::consts::FRAC_PI_2);
-        assert!((t + m * d * l * 9.0).abs() < 1e-9, "{t}");
+        let t = hanging_torque(0.0, d, 0.0, l, [0.0, 3.0, 0.0], core::f32::consts::FRAC_PI_2);
+        assert!(t.abs() < 1e-6);
+        let t = hanging_torque(m, d, 0.0, l, [-core::f32::consts::FRAC_PI_2, 3.0, 0.0], core::f32::consts::FRAC_PI_2);
+        assert!(close(t, -(4.0 * 0.25 * 0.43 * 9.0)), "{t}");
         // Winter's segments for 75 kg, 1.75 m.
         let s = Segments::winter(75.0, 1.75);
         assert!((s.thigh_length_m - 0.42875).abs() < 1e-9 && (s.shank_mass_kg - 4.575).abs() < 1e-9);

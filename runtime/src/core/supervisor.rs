@@ -124,6 +124,32 @@ pub enum Reason {
     OperatorStop,
 }
 
+impl Reason {
+    /// One byte for binary telemetry (the firmware's UART records): 0x10 +
+    /// source for `Stale`, 0x20 + source for `TimeFromTheFuture`, 0x30 +
+    /// source for `InvalidSample`, 1–13 for the others in declaration order.
+    pub fn code(self) -> u8 {
+        match self {
+            Reason::Stale(s) => 0x10 + s as u8,
+            Reason::TimeFromTheFuture(s) => 0x20 + s as u8,
+            Reason::InvalidSample(s) => 0x30 + s as u8,
+            Reason::NonFinite => 1,
+            Reason::InteractionTorque => 2,
+            Reason::RobotTorque => 3,
+            Reason::Misalignment => 4,
+            Reason::MotorVelocity => 5,
+            Reason::JointVelocity => 6,
+            Reason::GaitStuck => 7,
+            Reason::ForceTorqueInconsistent => 8,
+            Reason::Command => 9,
+            Reason::DriveFault => 10,
+            Reason::DriveNotEnabled => 11,
+            Reason::EstimatorSettling => 12,
+            Reason::OperatorStop => 13,
+        }
+    }
+}
+
 impl fmt::Display for Reason {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -583,5 +609,48 @@ mod tests {
         step(&mut s, &hot, 5.0);
         let d = step(&mut s, &Inputs { operator: Operator { reset: true, ..Operator::default() }, ..hot }, 5.0);
         assert_eq!((d.state, d.command), (State::SafeStop, 0.0));
+    }
+}
+
+#[cfg(test)]
+mod reason_code_tests {
+    use super::*;
+
+    #[test]
+    fn every_reason_has_its_own_code() {
+        let sources = [
+            Source::ThighImu,
+            Source::ShankImu,
+            Source::FootImu,
+            Source::ForceTorque,
+            Source::Drive,
+            Source::MotorVelocity,
+            Source::LinkEncoder,
+        ];
+        let mut all = heapless::Vec::<Reason, 40>::new();
+        for s in sources {
+            all.extend([Reason::Stale(s), Reason::TimeFromTheFuture(s), Reason::InvalidSample(s)]);
+        }
+        all.extend([
+            Reason::NonFinite,
+            Reason::InteractionTorque,
+            Reason::RobotTorque,
+            Reason::Misalignment,
+            Reason::MotorVelocity,
+            Reason::JointVelocity,
+            Reason::GaitStuck,
+            Reason::ForceTorqueInconsistent,
+            Reason::Command,
+            Reason::DriveFault,
+            Reason::DriveNotEnabled,
+            Reason::EstimatorSettling,
+            Reason::OperatorStop,
+        ]);
+        for (i, a) in all.iter().enumerate() {
+            assert_ne!(a.code(), 0xFF, "0xFF means no reason in the telemetry");
+            for b in &all[i + 1..] {
+                assert_ne!(a.code(), b.code(), "{a:?} and {b:?} share a code");
+            }
+        }
     }
 }

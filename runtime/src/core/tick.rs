@@ -6,7 +6,7 @@
 //! runs one [`Leg`] per leg with the same artifact.
 
 use crate::core::control::{ControlOutput, Controller, ControllerKind, Measured};
-use crate::core::estimator::{along, joint_angle, joint_velocity, BackwardDifference, ImuFilter, Quat};
+use crate::core::estimator::{along, angle_about, relative, velocity_about, without_heading, BackwardDifference, ImuFilter, Quat};
 use crate::core::gains::CheckedGains;
 use crate::core::gait::{GaitDetector, GaitOutput, GaitSample, Phase};
 use crate::core::supervisor::{self, Decision, Source, State, Supervisor};
@@ -134,6 +134,13 @@ pub struct Leg {
     first_imu_us: Option<u64>,
 }
 
+/// A duration in µs as seconds. Through u32 (a hardware conversion on a
+/// Cortex-M4F; u64 → f32 is a library call): the same rounding for any
+/// gap under 71 minutes, and longer ones saturate there.
+fn seconds(us: u64) -> f32 {
+    us.min(u32::MAX as u64) as u32 as f32 * 1e-6
+}
+
 /// Whether every value is finite.
 fn finite(values: &[f32]) -> bool {
     values.iter().all(|v| v.is_finite())
@@ -186,7 +193,7 @@ impl Leg {
                 let source = [Source::ThighImu, Source::ShankImu, Source::FootImu][i];
                 self.judge(source, finite(&s.gyro) && finite(&s.acc), same, g.limits.max_identical_samples);
                 let dt = match self.last_imu[i] {
-                    Some(p) if s.t_us > p.t_us => (s.t_us - p.t_us) as f32 * 1e-6,
+                    Some(p) if s.t_us > p.t_us => seconds(s.t_us - p.t_us),
                     _ => 1.0 / cfg.imu_rate_hz,
                 };
                 self.filters[i].update(cfg, &s.gyro, &s.acc, dt);
@@ -196,15 +203,19 @@ impl Leg {
         let q = [self.filters[0].attitude(), self.filters[1].attitude(), self.filters[2].attitude()];
         let gyro = |i: usize| self.last_imu[i].map_or([0.0; 3], |s| s.gyro);
         let axes = &cfg.joint_axis;
-        let knee_angle = joint_angle(&q[0], &q[1], &axes[0]);
-        let knee_velocity = joint_velocity(&q[0], &q[1], &gyro(0), &gyro(1), &axes[0]);
-        let ankle_velocity = joint_velocity(&q[1], &q[2], &gyro(1), &gyro(2), &axes[1]);
+        // Each segment's heading removed once (Algorithm 1), shared by the joints.
+        let level = [without_heading(&q[0]), without_heading(&q[1]), without_heading(&q[2])];
+        let knee = relative(&level[0], &level[1]);
+        let knee_angle = angle_about(&knee, &axes[0]);
+        let knee_velocity = velocity_about(&knee, &gyro(0), &gyro(1), &axes[0]);
+        let ankle_velocity = velocity_about(&relative(&level[1], &level[2]), &gyro(1), &gyro(2), &axes[1]);
         let ankle_acceleration = self.ankle_acceleration.update(ankle_velocity, g.ts_s);
         // The thigh against the (heading-free) earth frame, about the knee's axis.
         let a = &axes[0];
-        let thigh_angle = joint_angle(&[1.0, 0.0, 0.0, 0.0], &q[0], a);
+        // (The earth's heading-free frame is the identity: the relative rotation is the thigh's own.)
+        let thigh_angle = angle_about(&level[0], a);
         let thigh_rate = along(&gyro(0), a);
-        let alpha = crate::core::control::lowpass_alpha(g.outer.derivative_cutoff_hz, g.ts_s);
+        let alpha = g.derived().derivative_pole;
         let thigh_accel = self.thigh_acceleration.update(thigh_rate, alpha, g.ts_s);
         (q, knee_angle, knee_velocity, ankle_acceleration, [thigh_angle, thigh_rate, thigh_accel])
     }
@@ -229,7 +240,7 @@ impl Leg {
     /// One tick of this leg, with the operator's edges of this tick.
     pub fn step(&mut self, g: &CheckedGains, now_us: u64, inputs: &LegInputs, operator: supervisor::Operator) -> LegOutputs {
         let dt = match self.last_tick_us {
-            Some(t) if now_us > t => (now_us - t) as f32 * 1e-6,
+            Some(t) if now_us > t => seconds(now_us - t),
             _ => g.ts_s,
         };
         self.last_tick_us = Some(now_us);

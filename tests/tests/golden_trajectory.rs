@@ -1,0 +1,74 @@
+//! The runtime's outputs on the simulated gait against a committed golden
+//! trajectory: the physical subject, seed 1, 20 s of walking, every 10th
+//! tick's command, knee estimate and true interaction torque.
+//!
+//! The golden file was written by the runtime of commit 73c73ce, whose
+//! estimator and controller computed sines, cosines and the hanging
+//! torque in f64 (libm) and took libm's correctly rounded `sqrtf`. Since
+//! then the tick is f32 only (core::fastmath, for the microcontroller's
+//! FPU, #16); this test states how far that moved the closed loop:
+//! measured at the change, RMS (largest) differences of 0.60 (3.9) rad/s
+//! on a motor command of 174 rad/s RMS, 1.5e-5 (1.2e-4) rad on the knee
+//! estimate, 2.1e-3 (1.8e-2) Nm on τ_i of 2.4 Nm RMS. The bounds below are
+//! about 2.5× those: the test fails on a change of behaviour beyond
+//! rounding (a wrong term of the hanging torque moves τ_i by newton-metres). Regenerate (after a
+//! reviewed change of behaviour) with `EXO_WRITE_GOLDEN=1`.
+
+use exo_runtime::core::control::ControllerKind;
+use exo_sim::experiment::{run, Actuation};
+use exo_sim::setup::{Experiment, Setup};
+use std::fmt::Write;
+use std::path::Path;
+
+const GOLDEN: &str = "data/golden-trajectory-paper-physical.csv";
+
+/// (t, command, knee estimate, true τ_i) of every 10th tick.
+fn trajectory() -> Vec<[f64; 4]> {
+    let bytes = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.gains")).unwrap();
+    let g = exo_runtime::decode(&bytes).unwrap();
+    let mut setup = Setup::new(Experiment::Gait, 20.0, 1);
+    setup.record = true;
+    let r = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    assert!(r.stop.is_none(), "the golden run stopped: {:?}", r.stop);
+    r.samples.iter().step_by(10).map(|s| [s.t, s.command, s.knee_estimate, s.tau_i]).collect()
+}
+
+#[test]
+fn the_closed_loop_stays_on_the_golden_trajectory() {
+    let now = trajectory();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(GOLDEN);
+    if std::env::var_os("EXO_WRITE_GOLDEN").is_some_and(|v| v == "1") {
+        let mut csv = String::from(
+            "# written by tests/tests/golden_trajectory.rs (EXO_WRITE_GOLDEN=1)\nt_s,command_rad_s,knee_estimate_rad,tau_i_nm\n",
+        );
+        for [t, u, k, tau] in &now {
+            writeln!(csv, "{t:.3},{u:.6},{k:.7},{tau:.6}").unwrap();
+        }
+        std::fs::write(&path, csv).unwrap();
+        return;
+    }
+    let text = std::fs::read_to_string(&path).unwrap();
+    let golden: Vec<[f64; 4]> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with('t'))
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect();
+    assert_eq!(now.len(), golden.len(), "the run's length changed");
+    let rms = |i: usize| (now.iter().zip(&golden).map(|(a, b)| (a[i] - b[i]).powi(2)).sum::<f64>() / now.len() as f64).sqrt();
+    let max = |i: usize| now.iter().zip(&golden).map(|(a, b)| (a[i] - b[i]).abs()).fold(0.0, f64::max);
+    let scale = |i: usize| (golden.iter().map(|b| b[i] * b[i]).sum::<f64>() / golden.len() as f64).sqrt();
+    for (i, name, rms_tol, max_tol) in
+        [(1, "command [rad/s]", 1.5, 10.0), (2, "knee estimate [rad]", 5e-5, 5e-4), (3, "τ_i [Nm]", 0.01, 0.08)]
+    {
+        eprintln!("{name}: RMS difference {:.3e} (RMS of the signal {:.3e}), largest {:.3e}", rms(i), scale(i), max(i));
+        assert!(
+            rms(i) <= rms_tol && max(i) <= max_tol,
+            "{name} left the golden trajectory: RMS {:.3e} > {rms_tol:.1e} or max {:.3e} > {max_tol:.1e}",
+            rms(i),
+            max(i)
+        );
+    }
+}
