@@ -137,6 +137,9 @@ impl LegRuntime {
     /// One tick at `now_us`: the operator's reset reaches the drive link
     /// first (the only way out of its fault), then what arrived goes through
     /// the leg's tick, and this tick's frames for the drive go to `out`.
+    /// Not inlined: a bilateral shell calls it for each leg, and a copy of
+    /// the tick is 13 KB of a microcontroller's flash.
+    #[inline(never)]
     pub fn tick(
         &mut self,
         g: &CheckedGains,

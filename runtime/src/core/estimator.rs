@@ -234,6 +234,7 @@ impl ImuFilter {
     /// One sample: gyro [rad/s] and accelerometer [m/s²] in the sensor frame,
     /// `dt` since the previous sample [s]. Non-finite or degenerate inputs are
     /// skipped (prediction only, or nothing); the attitude never becomes NaN.
+    #[inline(never)] // one copy for the three IMUs (a microcontroller's flash)
     pub fn update(&mut self, cfg: &EstimatorConfig, gyro: &[f32; 3], acc: &[f32; 3], dt: f32) -> Quat {
         let gyro_ok = gyro.iter().all(|v| v.is_finite());
         let acc_ok = acc.iter().all(|v| v.is_finite()) && norm3(acc) > 0.1;

@@ -8,8 +8,10 @@
 //! Error bounds (checked against f64 libm by the tests below):
 //! - [`sin_cos`]: |error| ≤ 2.5e-7 for |x| ≤ 8192 (Cody–Waite reduction by
 //!   π/4 in three parts and the minimax polynomials of Cephes' `sinf.c` /
-//!   `cosf.c`, S. L. Moshier 1989); beyond, libm's `sinf`/`cosf` (never
-//!   in the tick: its angles are bounded by π and a rotation per sample).
+//!   `cosf.c`, S. L. Moshier 1989). Beyond (never in the tick: its angles
+//!   are bounded by π and a rotation per sample), x is first reduced modulo
+//!   the f32 nearest 2π, an error of at most |x|·1.8e-7 (a few ulp of x,
+//!   which is all an f32 angle that large carries).
 //! - [`sqrt`]: relative error ≤ 2.4e-7 (2 ulp) for every finite x ≥ 0:
 //!   three Newton steps from the exponent-halving bit estimate (relative
 //!   error ≤ 3.5 %, squared by each step).
@@ -25,7 +27,11 @@ const REDUCTION_LIMIT: f32 = 8192.0;
 /// (sin x, cos x).
 pub fn sin_cos(x: f32) -> (f32, f32) {
     if !(x.abs() <= REDUCTION_LIMIT) {
-        return (libm::sinf(x), libm::cosf(x));
+        if !x.is_finite() {
+            return (f32::NAN, f32::NAN);
+        }
+        // Exact remainder (fmodf is integer arithmetic) by the f32 2π.
+        return sin_cos(libm::fmodf(x, 2.0 * core::f32::consts::PI));
     }
     let sign_sin = if x < 0.0 { -1.0 } else { 1.0 };
     let ax = x.abs();

@@ -280,6 +280,11 @@ pub struct Derived {
     pub derivative_pole: f32,
 }
 
+impl Derived {
+    /// Before [`CheckedGains`] derives them.
+    const UNSET: Self = Self { outer_kd: [0.0; MAX_MODES], stale_us: 0, ft_residual_alpha: 0.0, thigh_length_m: 0.0, derivative_pole: 0.0 };
+}
+
 /// Gains that passed every rule: the only form the tick takes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CheckedGains {
@@ -290,17 +295,36 @@ pub struct CheckedGains {
 impl CheckedGains {
     /// Check every rule; on success the gains and their derived constants.
     pub fn new(gains: Gains) -> Result<Self, Violation> {
+        let mut slot = None;
+        Self::check_into(gains, &mut slot)?;
+        slot.ok_or(Violation { field: "gains", rule: "unreachable" })
+    }
+
+    /// [`CheckedGains::new`] into `slot`: the rules run and the constants
+    /// are derived where the gains stay (no second copy on the stack).
+    /// `slot` is left empty when a rule is broken.
+    fn check_into(gains: Gains, slot: &mut Option<Self>) -> Result<(), Violation> {
+        let checked = slot.insert(Self { gains, derived: Derived::UNSET });
+        let verdict = checked.derive();
+        if verdict.is_err() {
+            *slot = None;
+        }
+        verdict
+    }
+
+    fn derive(&mut self) -> Result<(), Violation> {
+        let gains = &self.gains;
         gains.validate()?;
-        let mut outer_kd = [0.0; MAX_MODES];
-        for (kd, m) in outer_kd.iter_mut().zip(&gains.modes) {
+        let d = &mut self.derived;
+        for (kd, m) in d.outer_kd.iter_mut().zip(&gains.modes) {
             *kd = gains.outer.kd(m.b_h, gains.robot.b_a);
         }
-        let stale_us = libm::round(gains.limits.stale_after_s as f64 * 1e6) as u64;
-        let ft_residual_alpha = 1.0 - libm::expf(-gains.ts_s / gains.limits.ft_residual_time_constant_s);
-        let thigh_length_m =
+        d.stale_us = libm::round(gains.limits.stale_after_s as f64 * 1e6) as u64;
+        d.ft_residual_alpha = 1.0 - libm::expf(-gains.ts_s / gains.limits.ft_residual_time_constant_s);
+        d.thigh_length_m =
             super::normative::Segments::winter(gains.wearer.mass_kg as f64, gains.wearer.height_m as f64).thigh_length_m as f32;
-        let derivative_pole = super::control::lowpass_alpha(gains.outer.derivative_cutoff_hz, gains.ts_s);
-        Ok(Self { derived: Derived { outer_kd, stale_us, ft_residual_alpha, thigh_length_m, derivative_pole }, gains })
+        d.derivative_pole = super::control::lowpass_alpha(gains.outer.derivative_cutoff_hz, gains.ts_s);
+        Ok(())
     }
 
     pub fn derived(&self) -> &Derived {
@@ -387,7 +411,7 @@ fn load<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8],
 #[inline(never)]
 fn parse_into<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], ArtifactError> {
     let (gains, proof) = postcard::take_from_bytes::<Gains>(body).map_err(|_| ArtifactError::Malformed)?;
-    *slot = Some(CheckedGains::new(gains)?);
+    CheckedGains::check_into(gains, slot)?;
     Ok(proof)
 }
 

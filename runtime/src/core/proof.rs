@@ -119,6 +119,7 @@ pub fn encode(header: &ProofHeader, modes: &[ModeProof], out: &mut [u8]) -> Opti
 
 /// Prove the gains stable with the proof section `section` (the bytes after
 /// the `Gains` body, nothing after it).
+#[inline(never)] // its own frame, apart from the parse's (a microcontroller's stack)
 pub fn verify(gains: &Gains, section: &[u8]) -> Result<(), ProofError> {
     let (header, records) = postcard::take_from_bytes::<ProofHeader>(section).map_err(|_| ProofError::Malformed)?;
     let n = header.kept.count_ones() as usize;
@@ -152,52 +153,62 @@ pub fn verify(gains: &Gains, section: &[u8]) -> Result<(), ProofError> {
                 return Err(ProofError::GainOutsideProof { mode: a, state: j });
             }
         }
-        let this = record(records, a)?;
-        if !positive_definite(&mut unpack(&this.p, n), n) {
-            return Err(ProofError::Fails { mode: a, inequality: "P̂ ≻ 0" });
-        }
         // K̂ = K T over the covered states.
         let mut k_hat = [0f64; STATE_DIM];
         for (c, kc) in k_hat.iter_mut().enumerate().take(n) {
             *kc = (0..n).map(|r| mode.k[kept[r]] as f64 * header.t[r * n + c] as f64).sum();
         }
-        let mut a_cl: Square = [0.0; SQUARE];
-        for r in 0..n {
-            for c in 0..n {
-                a_cl[r * n + c] = this.f[r * n + c] as f64 + this.g[r] as f64 * k_hat[c];
-            }
-        }
-        let mut psi: Square = [0.0; SQUARE];
-        for b in 0..modes {
-            let w = gains.chain.get(a).and_then(|row| row.get(b)).copied().unwrap_or(0.0) as f64;
-            if w != 0.0 {
-                let pb = unpack(&record(records, b)?.p, n);
-                for (s, v) in psi.iter_mut().zip(pb.iter()).take(n * n) {
-                    *s += w * v;
-                }
-            }
-        }
-        // M = P̂_a − Âᵀ Ψ Â.
-        let mut m = unpack(&this.p, n);
-        for r in 0..n {
-            for c in 0..n {
-                let mut s = 0.0;
-                for i in 0..n {
-                    for j in 0..n {
-                        s += a_cl[i * n + r] * psi[i * n + j] * a_cl[j * n + c];
-                    }
-                }
-                m[r * n + c] -= s;
-            }
-        }
-        if !positive_definite(&mut m, n) {
+        if !mode_decreases(gains, records, a, n, &k_hat)? {
             return Err(ProofError::Fails { mode: a, inequality: "P̂ − Âᵀ Ψ Â ≻ 0" });
         }
     }
     Ok(())
 }
 
-/// Indices of the covered states, ascending.
+/// Whether mode `a`'s certificate holds: `P̂_a ≻ 0` (else the error), and
+/// `P̂_a − Σ_b p_ab Âᵀ P̂_b Â ≻ 0` (= `P̂_a − Âᵀ Ψ_a Â`). Its own frame,
+/// about 3 KB: one closed loop Â and one matrix in f64, the other modes'
+/// P̂ read one triangle at a time (a microcontroller's stack, #16).
+#[inline(never)]
+fn mode_decreases(gains: &Gains, records: &[u8], a: usize, n: usize, k_hat: &[f64; STATE_DIM]) -> Result<bool, ProofError> {
+    let mut a_cl: Square = [0.0; SQUARE];
+    let mut m = {
+        let this = record(records, a)?;
+        if !positive_definite(&mut unpack(&this.p, n), n) {
+            return Err(ProofError::Fails { mode: a, inequality: "P̂ ≻ 0" });
+        }
+        for r in 0..n {
+            for c in 0..n {
+                a_cl[r * n + c] = this.f[r * n + c] as f64 + this.g[r] as f64 * k_hat[c];
+            }
+        }
+        unpack(&this.p, n)
+    };
+    for b in 0..gains.modes.len() {
+        let w = gains.chain.get(a).and_then(|row| row.get(b)).copied().unwrap_or(0.0) as f64;
+        if w == 0.0 {
+            continue;
+        }
+        let p_b = triangle(records, b)?;
+        let p = |i: usize, j: usize| {
+            let (r, c) = if i <= j { (i, j) } else { (j, i) };
+            p_b.get(r * n - r * (r + 1) / 2 + c).copied().unwrap_or(f32::NAN) as f64
+        };
+        for c in 0..n {
+            // u = P̂_b Â e_c, then column c of Âᵀ P̂_b Â.
+            let mut u = [0f64; STATE_DIM];
+            for (i, ui) in u.iter_mut().enumerate().take(n) {
+                *ui = (0..n).map(|j| p(i, j) * a_cl[j * n + c]).sum();
+            }
+            for r in 0..n {
+                let s: f64 = (0..n).map(|i| a_cl[i * n + r] * u[i]).sum();
+                m[r * n + c] -= w * s;
+            }
+        }
+    }
+    Ok(positive_definite(&mut m, n))
+}
+
 fn kept_states(mask: u16) -> [usize; STATE_DIM] {
     let mut out = [0; STATE_DIM];
     let mut n = 0;
@@ -220,6 +231,44 @@ fn record(records: &[u8], index: usize) -> Result<ModeProof, ProofError> {
 }
 
 /// A symmetric `n × n` matrix from its upper triangle.
+/// Only the P̂ triangle of record `index`: F̂ and Ĝ are read past, not kept.
+fn triangle(records: &[u8], index: usize) -> Result<heapless::Vec<f32, TRIANGLE>, ProofError> {
+    let mut rest = records;
+    for _ in 0..index.min(MAX_MODES) {
+        rest = postcard::take_from_bytes::<TriangleOnly>(rest).map_err(|_| ProofError::Malformed)?.1;
+    }
+    postcard::take_from_bytes::<TriangleOnly>(rest).map(|(m, _)| m.p).map_err(|_| ProofError::Malformed)
+}
+
+/// A [`ModeProof`] as postcard lays it out, keeping only P̂.
+#[derive(Deserialize)]
+struct TriangleOnly {
+    _f: Skipped,
+    _g: Skipped,
+    p: heapless::Vec<f32, TRIANGLE>,
+}
+
+/// A sequence of f32 read and dropped (postcard is not self-describing: a
+/// reader walks what it skips).
+struct Skipped;
+
+impl<'de> Deserialize<'de> for Skipped {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Walk;
+        impl<'de> serde::de::Visitor<'de> for Walk {
+            type Value = Skipped;
+            fn expecting(&self, f: &mut core::fmt::Formatter) -> core::fmt::Result {
+                f.write_str("a sequence of f32")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Skipped, A::Error> {
+                while seq.next_element::<f32>()?.is_some() {}
+                Ok(Skipped)
+            }
+        }
+        d.deserialize_seq(Walk)
+    }
+}
+
 fn unpack(triangle: &[f32], n: usize) -> Square {
     let mut m: Square = [0.0; SQUARE];
     let mut i = 0;

@@ -45,6 +45,10 @@ impl Bound {
         v.is_finite() && self.lo <= v && v <= self.hi
     }
 
+    /// Not inlined: the loader checks a hundred settings, and one call per
+    /// setting instead of an inlined comparison keeps a microcontroller's
+    /// image kilobytes smaller (#16).
+    #[inline(never)]
     pub fn check(&self, field: &'static str, v: f64) -> Check {
         require(field, self.contains(v), self.rule)
     }

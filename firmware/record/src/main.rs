@@ -1,0 +1,114 @@
+//! `exo-firmware-record GAINS OUT TICKS`: walks the simulated wearer with
+//! the firmware's two-leg runtime in the loop (the left leg drives the
+//! simulated drive; the right leg gets the same frames), writes the frames
+//! and operator edges of every tick to OUT (firmware::recording), replays
+//! OUT through a fresh runtime as the QEMU check will, and prints the
+//! host's checksum of that replay: `host_checksum=<hex> ticks=<n>
+//! running_ticks=<n> armed_at=<tick>`.
+
+use exo_firmware::recording::{Recording, Writer};
+use exo_firmware::{Bilateral, Checksum, Outgoing};
+use exo_runtime::bus::canopen::RawFrame;
+use exo_runtime::core::control::ControllerKind;
+use exo_runtime::core::supervisor::{Operator, State};
+use exo_sim::bus::WorldNodes;
+use exo_sim::scene::Scene;
+use exo_sim::setup::{Experiment, Setup};
+use std::process::ExitCode;
+
+const TICK_US: u32 = 5000;
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let [gains_path, out_path, ticks] = &args[..] else {
+        eprintln!("usage: exo-firmware-record GAINS OUT TICKS");
+        return ExitCode::from(2);
+    };
+    let Ok(ticks) = ticks.parse::<u32>() else {
+        eprintln!("error: TICKS `{ticks}` is not a number");
+        return ExitCode::from(2);
+    };
+    let bytes = match std::fs::read(gains_path) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("error: {gains_path}: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let g = match exo_runtime::decode(&bytes) {
+        Ok(g) => g,
+        Err(e) => {
+            eprintln!("error: {gains_path}: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let (recording, live, running, armed_at) = record(&g, ticks);
+    if let Err(e) = std::fs::write(out_path, &recording) {
+        eprintln!("error: {out_path}: {e}");
+        return ExitCode::from(2);
+    }
+    let replayed = replay(&g, &recording);
+    if replayed != live {
+        eprintln!("error: the replay's checksum {:016x} differs from the live run's {:016x}", replayed.0, live.0);
+        return ExitCode::from(1);
+    }
+    println!("host_checksum={:016x} ticks={ticks} running_ticks={running} armed_at={armed_at}", replayed.0);
+    ExitCode::SUCCESS
+}
+
+/// The closed loop, recorded: (recording, checksum, ticks running, arming tick).
+fn record(g: &exo_runtime::CheckedGains, ticks: u32) -> (Vec<u8>, Checksum, u32, u32) {
+    let setup = Setup::new(Experiment::Gait, ticks as f64 * TICK_US as f64 * 1e-6 + 1.0, 1);
+    let mut scene = Scene::new(g, g, &setup);
+    let mut nodes = WorldNodes::new(g);
+    let mut bytes = Vec::new();
+    let mut writer = Writer::new(|b: &[u8]| bytes.extend_from_slice(b), ticks, TICK_US);
+    let mut runtime = Bilateral::new(g, ControllerKind::Markovian);
+    let mut sum = Checksum::default();
+    let mut out = Outgoing::default();
+    let mut pending: Vec<RawFrame> = Vec::new();
+    let (mut armed_at, mut running) = (None, 0);
+    let sense = |k: u32, scene: &mut Scene, nodes: &mut WorldNodes, pending: &mut Vec<RawFrame>| {
+        let inputs = scene.sense(k as usize, nodes.epos.powered());
+        nodes.transmit(g, k as u64 * TICK_US as u64, &inputs, &scene.p, &scene.s, pending);
+    };
+    sense(0, &mut scene, &mut nodes, &mut pending);
+    for k in 0..ticks {
+        // The operator arms once, when both legs are first ready; the wearer walks half a second later.
+        let arm = armed_at.is_none() && runtime.state(0) == State::Ready && runtime.state(1) == State::Ready;
+        if arm {
+            armed_at = Some(k);
+            scene.moves_from = Some(k as f64 * TICK_US as f64 * 1e-6 + exo_sim::scene::WALK_AFTER_ARM_S);
+        }
+        let operator = Operator { arm, ..Operator::default() };
+        writer.tick(operator, &pending);
+        for f in pending.drain(..) {
+            runtime.receive(0, k as u64 * TICK_US as u64, &f);
+            runtime.receive(1, k as u64 * TICK_US as u64, &f);
+        }
+        let outputs = runtime.tick(k as u64 * TICK_US as u64, operator, &mut out);
+        sum.tick(&outputs, &out);
+        running += (outputs[0].supervisor.state == State::Running) as u32;
+        for f in &out.0[0] {
+            nodes.receive(f, &mut pending);
+        }
+        let powered = nodes.epos.powered();
+        let setpoint = if powered { nodes.setpoint_rad_s() } else { 0.0 };
+        assert!(scene.act(setpoint, powered, 0.0), "the simulated plant diverged at tick {k}");
+        sense(k + 1, &mut scene, &mut nodes, &mut pending);
+    }
+    (bytes, sum, running, armed_at.unwrap_or(u32::MAX))
+}
+
+/// The replay the QEMU check runs, on the host.
+fn replay(g: &exo_runtime::CheckedGains, bytes: &[u8]) -> Checksum {
+    let rec = Recording::parse(bytes).expect("the recording just written parses");
+    let mut runtime = Bilateral::new(g, ControllerKind::Markovian);
+    let mut sum = Checksum::default();
+    let mut out = Outgoing::default();
+    for (k, tick) in rec.iter().enumerate() {
+        let outputs = runtime.replay(k as u32, rec.tick_us, &tick, &mut out);
+        sum.tick(&outputs, &out);
+    }
+    sum
+}
