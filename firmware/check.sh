@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Everything CI checks of the firmware (.ci/run calls this): formatting and
+# lints of its workspace, the host tests of its logic, the STM32G474 image
+# (built, and its size printed), and the QEMU check against the host
+# (qemu-check.sh). Installs the thumbv7em-none-eabihf target when missing.
+set -euo pipefail
+cd "$(dirname "$0")"
+T=thumbv7em-none-eabihf
+rustup target list --installed | grep -qx $T || rustup target add $T
+echo "== firmware: fmt, clippy -D warnings"
+cargo fmt --all -- --check
+cargo clippy -q --release -p exo-firmware -p exo-firmware-record --all-targets -- -D warnings
+cargo clippy -q --release -p exo-firmware-stm32g4 --target $T -- -D warnings
+mkdir -p target/check
+[ -f target/check/inputs.bin ] || : >target/check/inputs.bin # any file: clippy only needs the path
+EXO_FIRMWARE_INPUTS="$PWD/target/check/inputs.bin" EXO_HOST_CHECKSUM=0 \
+  cargo clippy -q --release -p exo-firmware-qemu --target $T -- -D warnings
+echo "== firmware: host tests of its logic (recording, telemetry framing)"
+cargo test -q -p exo-firmware
+echo "== firmware: the STM32G474 image (embassy, FDCAN, gains partition, watchdog)"
+cargo build --release -q -p exo-firmware-stm32g4 --target $T
+size=$(command -v arm-none-eabi-size || true)
+if [ -n "$size" ]; then
+  $size target/$T/release/exo-firmware-stm32g4 | awk 'NR==2 {printf "stm32g4: flash=%d ram=%d (text %d, data %d, bss %d)\n", $1+$2, $2+$3, $1, $2, $3}'
+fi
+echo "== firmware: the QEMU check (Cortex-M4F, bit for bit against the host)"
+./qemu-check.sh
