@@ -694,7 +694,17 @@ pub struct FaultRow {
     /// and whether every stop gave one of them.
     pub expected: Vec<String>,
     pub reasons_match: bool,
+    /// A timing fault the loop must ride through (no stop), and the median
+    /// and worst ratio over the runs of τ_i RMS in the 5 s from the
+    /// injection to that of the run's healthy twin in the same 5 s.
+    pub tolerated: bool,
+    pub rms_ratio_median: f64,
+    pub rms_ratio_worst: f64,
 }
+
+/// How much worse a timing fault may make τ_i (RMS over the 5 s from it,
+/// against the healthy twin's) and still count as ridden through.
+pub const TOLERATED_RMS_RATIO: f64 = 1.5;
 
 /// The fault campaign: every class of [`exo_sim::faults::Fault`], injected
 /// at a random time (seeded, 5–25 s) into `seeds` simulated gait runs of
@@ -702,38 +712,48 @@ pub struct FaultRow {
 pub fn fault_campaign(gains: &CheckedGains, setup: &Setup, seeds: usize, progress: &(dyn Fn() + Sync)) -> Vec<FaultRow> {
     use exo_sim::faults::Fault;
     let faults = Fault::all();
-    let jobs: Vec<(usize, u64)> = (0..faults.len()).flat_map(|f| (0..seeds as u64).map(move |s| (f, s))).collect();
-    let outcomes: Vec<(usize, exo_sim::experiment::FaultOutcome)> = jobs
+    // The timing faults are measured against each run's healthy twin (the
+    // same seed: the same subject, motion and injection time, no fault).
+    let twin = faults.len();
+    let classes: Vec<Fault> = faults.iter().copied().chain([Fault::Nothing]).collect();
+    let jobs: Vec<(usize, u64)> = (0..classes.len()).flat_map(|f| (0..seeds as u64).map(move |s| (f, s))).collect();
+    let outcomes: Vec<(usize, u64, exo_sim::experiment::FaultOutcome)> = jobs
         .par_iter()
         .map(|&(f, s)| {
             let seed = setup.seed + s;
             let mut r = exo_sim::rng::Rng::new(seed ^ 0xFA17);
             // Injected 5–25 s after the operator armed the leg; the run lasts
             // long enough for the fault to show (a slow drift needs a minute).
-            let at = if faults[f].at_start() { 0.0 } else { 5.0 + 20.0 * r.uniform() };
-            let seconds = (at + faults[f].settle_s(gains.limits.max_ft_residual_nm as f64)).max(30.0);
-            let run_setup = Setup { seed, seconds, record: false, fault: Some((faults[f], at)), ..*setup };
+            let at = if classes[f].at_start() { 0.0 } else { 5.0 + 20.0 * r.uniform() };
+            let seconds = (at + classes[f].settle_s(gains.limits.max_ft_residual_nm as f64)).max(30.0);
+            let run_setup = Setup { seed, seconds, record: false, fault: Some((classes[f], at)), ..*setup };
             let run = experiment::run(gains, gains, &run_setup, Actuation::Runtime(ControllerKind::Markovian));
             progress();
-            (f, run.fault.expect("a fault was injected"))
+            (f, s, run.fault.expect("a fault was injected"))
         })
         .collect();
+    let healthy = |s: u64| outcomes.iter().find(|(f, seed, _)| *f == twin && *seed == s).map_or(f64::NAN, |(_, _, o)| o.tau_i_rms_after);
     let ts = gains.ts_s as f64;
     faults
         .iter()
         .enumerate()
         .map(|(f, fault)| {
-            let all: Vec<&exo_sim::experiment::FaultOutcome> = outcomes.iter().filter(|(i, _)| *i == f).map(|(_, o)| o).collect();
-            let mine: Vec<&&exo_sim::experiment::FaultOutcome> = all.iter().filter(|o| !o.already_stopped).collect();
+            let all: Vec<(u64, &exo_sim::experiment::FaultOutcome)> =
+                outcomes.iter().filter(|(i, _, _)| *i == f).map(|(_, s, o)| (*s, o)).collect();
+            let mine: Vec<(u64, &exo_sim::experiment::FaultOutcome)> = all.iter().copied().filter(|(_, o)| !o.already_stopped).collect();
             // Ticks from the first tick the fault changed the runtime's inputs.
-            let mut ticks: Vec<f64> =
-                mine.iter().filter_map(|o| o.stopped_s.map(|t| ((t - o.effect_s.unwrap_or(o.injected_s)) / ts).round() + 0.0)).collect();
+            let mut ticks: Vec<f64> = mine
+                .iter()
+                .filter_map(|(_, o)| o.stopped_s.map(|t| ((t - o.effect_s.unwrap_or(o.injected_s)) / ts).round() + 0.0))
+                .collect();
             ticks.sort_by(f64::total_cmp);
-            let mut reasons: Vec<String> = mine.iter().filter_map(|o| o.reason.clone()).collect();
+            let mut reasons: Vec<String> = mine.iter().filter_map(|(_, o)| o.reason.clone()).collect();
             reasons.sort();
             reasons.dedup();
             let expected = fault.expected_reasons();
             let reasons_match = reasons.iter().all(|r| expected.contains(r));
+            let mut ratios: Vec<f64> = mine.iter().map(|(s, o)| o.tau_i_rms_after / healthy(*s)).collect();
+            ratios.sort_by(f64::total_cmp);
             FaultRow {
                 fault: fault.name(),
                 runs: mine.len(),
@@ -741,11 +761,14 @@ pub fn fault_campaign(gains: &CheckedGains, setup: &Setup, seeds: usize, progres
                 ticks_median: if ticks.is_empty() { f64::NAN } else { ticks[ticks.len() / 2] },
                 ticks_worst: ticks.last().copied().unwrap_or(f64::NAN),
                 reasons,
-                max_command_after: mine.iter().map(|o| o.max_command_after).fold(0.0, f64::max),
+                max_command_after: mine.iter().map(|(_, o)| o.max_command_after).fold(0.0, f64::max),
                 command_limit: gains.limits.max_motor_velocity_rad_s as f64,
                 excluded: all.len() - mine.len(),
                 expected,
                 reasons_match,
+                tolerated: fault.tolerated(),
+                rms_ratio_median: ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN),
+                rms_ratio_worst: ratios.last().copied().unwrap_or(f64::NAN),
             }
         })
         .collect()
@@ -753,7 +776,15 @@ pub fn fault_campaign(gains: &CheckedGains, setup: &Setup, seeds: usize, progres
 
 impl FaultRow {
     /// Detected in every run, for what it is, and no command beyond the limit.
+    /// A timing fault: ridden through in every run, no command beyond the
+    /// limit, τ_i RMS at most [`TOLERATED_RMS_RATIO`] of before.
     pub fn passed(&self) -> bool {
+        if self.tolerated {
+            return self.runs > 0
+                && self.detected == 0
+                && self.max_command_after <= self.command_limit
+                && self.rms_ratio_worst <= TOLERATED_RMS_RATIO;
+        }
         self.runs > 0 && self.detected == self.runs && self.max_command_after <= self.command_limit && self.reasons_match
     }
 }
@@ -765,7 +796,7 @@ pub fn render_faults(rows: &[FaultRow], seeds: usize) -> String {
     let _ = writeln!(out, "Fault campaign: each fault injected at a random time 5–25 s after the operator armed the leg (start-up faults at 0 s) into {seeds} simulated gait runs (Markovian controller, T_s = 5 ms)");
     let _ = writeln!(out, "{:32} {:>9} {:>13} {:>9}  {:>20}  reasons", "fault", "detected", "ticks median", "worst", "max |cmd| after");
     let mut all_ok = true;
-    for r in rows {
+    for r in rows.iter().filter(|r| !r.tolerated) {
         all_ok &= r.passed();
         let mismatch = if r.reasons_match { String::new() } else { format!("  [NOT the expected {}]", r.expected.join(" or ")) };
         let excluded =
@@ -782,6 +813,28 @@ pub fn render_faults(rows: &[FaultRow], seeds: usize) -> String {
             r.command_limit,
             r.reasons.join(", "),
         );
+    }
+    let timing: Vec<&FaultRow> = rows.iter().filter(|r| r.tolerated).collect();
+    if !timing.is_empty() {
+        let _ = writeln!(out, "\nTiming faults, which the loop must ride through (no stop; τ_i RMS over the 5 s from the fault ≤ {TOLERATED_RMS_RATIO}× its healthy twin's, the same subject and motion without the fault):");
+        let _ =
+            writeln!(out, "{:32} {:>9} {:>24} {:>8}  {:>20}  stops", "fault", "rode", "τ_i RMS / twin: median", "worst", "max |cmd| after");
+        for r in timing {
+            all_ok &= r.passed();
+            let _ = writeln!(
+                out,
+                "{:32} {:>4}/{:<4} {:>17.2} {:>8.2}  {:>10.0} (≤ {:.0})  {}{}",
+                r.fault,
+                r.runs - r.detected,
+                r.runs,
+                r.rms_ratio_median,
+                r.rms_ratio_worst,
+                r.max_command_after,
+                r.command_limit,
+                if r.reasons.is_empty() { "none".into() } else { r.reasons.join(", ") },
+                if r.passed() { "" } else { "  [NOT ridden through]" },
+            );
+        }
     }
     let _ = writeln!(
         out,

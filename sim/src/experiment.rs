@@ -76,7 +76,15 @@ pub struct FaultOutcome {
     pub max_command_after: f64,
     /// The supervisor had already stopped the run before the injection.
     pub already_stopped: bool,
+    /// RMS of the true interaction torque over the `COMPARE_S` before the
+    /// injection and the `COMPARE_S` from it [Nm]: what a tolerated
+    /// (timing) fault costs.
+    pub tau_i_rms_before: f64,
+    pub tau_i_rms_after: f64,
 }
+
+/// The windows before and after an injection that `FaultOutcome` compares [s].
+pub const COMPARE_S: f64 = 5.0;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Run {
@@ -126,7 +134,13 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
         reason: None,
         max_command_after: 0.0,
         already_stopped: false,
+        tau_i_rms_before: f64::NAN,
+        tau_i_rms_after: f64::NAN,
     });
+    let (mut tau_before, mut tau_after) = (Vec::new(), Vec::new());
+    // Timing faults: the tick's lateness, drawn per tick; the last outputs (a missed tick repeats them).
+    let mut lateness = crate::rng::Rng::new(setup.seed ^ 0x7717);
+    let mut last_out = None;
     // The drive's power stage, as the simulated drive reports it (direct
     // mode: it follows the leg's request one tick later).
     let mut drive_on = false;
@@ -170,7 +184,20 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
         if armed_at.is_some_and(|a| t >= a + setup.warmup_s + setup.seconds) {
             break;
         }
-        let out = leg.step(g, now_us, &inputs, operator);
+        // Timing faults act on the loop itself: the command's delay, the
+        // tick's lateness, a tick that does not happen.
+        let timing = injector.as_ref().filter(|i| i.active(now_us) && i.fault.tolerated()).map(|i| (i.fault, t - i.at_us as f64 * 1e-6));
+        scene.extra_delay = timing.map_or(0, |(f, since)| f.extra_delay(since));
+        let missed = timing.is_some_and(|(f, since)| f.misses_tick((since / ts).round() as usize, (1.0 / ts).round() as usize));
+        scene.late_s =
+            if timing.is_some_and(|(f, _)| f == Fault::Jitter) { lateness.uniform() * crate::faults::JITTER_SPAN_S } else { 0.0 };
+        let tick_us = now_us + (scene.late_s * 1e6).round() as u64;
+        let out = match last_out {
+            // The drive holds the last setpoint; this tick's inputs are lost.
+            Some(o) if missed => o,
+            _ => leg.step(g, tick_us, &inputs, operator),
+        };
+        last_out = Some(out);
         let command = match actuation {
             Actuation::Runtime(_) => out.command as f64,
             Actuation::MotorOff => 0.0,
@@ -204,6 +231,14 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
             }
         }
         let tau_i = p.interaction_torque(&s);
+        if let Some(inj) = injector.as_ref().filter(|i| !i.fault.at_start() && i.at_us != u64::MAX) {
+            let since = t - inj.at_us as f64 * 1e-6;
+            if (-COMPARE_S..0.0).contains(&since) {
+                tau_before.push(tau_i);
+            } else if (0.0..COMPARE_S).contains(&since) {
+                tau_after.push(tau_i);
+            }
+        }
         // Gait: the phase the detector reported; free: the mode the controller used.
         let used_mode = if setup.experiment == Experiment::Free { out.telemetry.mode } else { out.telemetry.gait.phase.index() as u8 };
         if armed_at.is_some_and(|a| t >= a + setup.warmup_s) {
@@ -243,6 +278,11 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
             stop.get_or_insert(Stop { t, reason: "the simulated plant diverged".into() });
             break;
         }
+    }
+    if let Some(o) = outcome.as_mut() {
+        let rms = |v: &[f64]| if v.is_empty() { f64::NAN } else { (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt() };
+        o.tau_i_rms_before = rms(&tau_before);
+        o.tau_i_rms_after = rms(&tau_after);
     }
     let traffic = bus.map(|b| b.traffic);
     Run { subject: scene.subject, metrics, samples, stop, fault: outcome, traffic }

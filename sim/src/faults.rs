@@ -43,6 +43,21 @@ pub enum Fault {
     ImuHalfLost,
     /// The F/T offset drifts at this many mNm/s (0.1–1 Nm/s).
     ForceTorqueDrift(u32),
+    /// Timing: for 0.25 s the setpoints reach the drive this many ticks
+    /// (1–3) later than the design's delay (a congested bus), then the
+    /// backlog arrives at once.
+    DelayBurst(u8),
+    /// Timing: the runtime misses its deadline once a second (5 times): no
+    /// tick, no setpoint (the drive holds the last), the inputs of that tick
+    /// lost; the next tick sees 10 ms since the one before.
+    MissedDeadline,
+    /// Timing: every tick wakes late by 0–4 ms (uniform; ±2 ms about its
+    /// mean): the previous setpoint acts that long into the tick.
+    Jitter,
+    /// Nothing happens: the healthy twin of a run, the same subject and
+    /// motion, against which a timing fault's cost is measured (not in
+    /// [`Fault::all`]).
+    Nothing,
 }
 
 impl Fault {
@@ -75,8 +90,32 @@ impl Fault {
             Fault::ImuHalfLost,
             Fault::ForceTorqueDrift(100),
             Fault::ForceTorqueDrift(1000),
+            Fault::DelayBurst(1),
+            Fault::DelayBurst(2),
+            Fault::DelayBurst(3),
+            Fault::MissedDeadline,
+            Fault::Jitter,
         ]);
         v
+    }
+
+    /// Timing faults: the loop must ride through them (no stop, the
+    /// interaction torque not much worse), not detect them.
+    pub fn tolerated(&self) -> bool {
+        matches!(self, Fault::DelayBurst(_) | Fault::MissedDeadline | Fault::Jitter | Fault::Nothing)
+    }
+
+    /// Extra ticks of command delay at `since_s` after the injection.
+    pub fn extra_delay(&self, since_s: f64) -> usize {
+        match *self {
+            Fault::DelayBurst(n) if (0.0..DELAY_BURST_S).contains(&since_s) => n as usize,
+            _ => 0,
+        }
+    }
+
+    /// Whether the tick `since_ticks` after the injection is missed.
+    pub fn misses_tick(&self, since_ticks: usize, ticks_per_s: usize) -> bool {
+        *self == Fault::MissedDeadline && since_ticks % ticks_per_s.max(1) == 0 && since_ticks / ticks_per_s.max(1) < MISSED_DEADLINES
     }
 
     /// Faults that only exist on the CAN bus (the run goes over it).
@@ -111,6 +150,8 @@ impl Fault {
             Fault::Jerk => vec!["InteractionTorque".into(), "Misalignment".into(), "JointVelocity".into()],
             Fault::ImuHalfLost => vec![format!("Stale({:?})", Source::ShankImu)],
             Fault::ForceTorqueDrift(_) => vec!["ForceTorqueInconsistent".into()],
+            // Ridden through: any stop is a failure.
+            Fault::DelayBurst(_) | Fault::MissedDeadline | Fault::Jitter | Fault::Nothing => vec![],
             Fault::DriveFault
             | Fault::Emergency
             | Fault::HeartbeatLoss
@@ -158,6 +199,10 @@ impl Fault {
             Fault::DriveReboots => "EPOS reboots (bus)".into(),
             Fault::ImuHalfLost => "shank IMU acc frames lost (bus)".into(),
             Fault::ForceTorqueDrift(m) => format!("F/T offset drift {:.1} Nm/s", *m as f64 / 1000.0),
+            Fault::DelayBurst(n) => format!("delay burst +{n} tick{} 0.25 s", if *n == 1 { "" } else { "s" }),
+            Fault::MissedDeadline => "missed deadline (1/s, 5×)".into(),
+            Fault::Jitter => "tick jitter ±2 ms".into(),
+            Fault::Nothing => "no fault (the healthy twin)".into(),
         }
     }
 
@@ -170,6 +215,13 @@ impl Fault {
         }
     }
 }
+
+/// How long a delay burst lasts [s].
+pub const DELAY_BURST_S: f64 = 0.25;
+/// How many deadlines a `MissedDeadline` run misses (one a second).
+pub const MISSED_DEADLINES: usize = 5;
+/// The largest lateness of a jittered tick [s] (uniform in 0 … this: ±2 ms about its mean).
+pub const JITTER_SPAN_S: f64 = 0.004;
 
 /// Applies a fault to what the sensors sent, from `at_us` on.
 #[derive(Debug, Clone)]
@@ -204,7 +256,8 @@ impl Injector {
         // vanished); the wearer's jerk and a frozen first value count at once.
         let changed = before != *inputs
             || matches!(self.fault, Fault::Jerk | Fault::Frozen(_) | Fault::Dropout(_))
-            || (self.fault.needs_bus() && !self.fault.at_start());
+            || (self.fault.needs_bus() && !self.fault.at_start())
+            || self.fault.tolerated();
         if changed && self.first_effect_us.is_none() {
             let has_sample = match self.fault {
                 Fault::Frozen(s) | Fault::Dropout(s) if (s as usize) < IMUS => before.imu[s as usize].is_some(),
@@ -305,6 +358,8 @@ impl Injector {
             | Fault::DriveFaultsSilently
             | Fault::DriveReboots
             | Fault::ImuHalfLost => {}
+            // Acted out by the experiment's loop (the scene's delay and lateness, a skipped tick).
+            Fault::DelayBurst(_) | Fault::MissedDeadline | Fault::Jitter | Fault::Nothing => {}
         }
     }
 }

@@ -26,6 +26,16 @@ pub struct Scene {
     /// Commands on their way to the drive: the oldest is applied this tick
     /// (`delay_ticks` long; empty: applied at once).
     in_flight: std::collections::VecDeque<f64>,
+    /// The base length of `in_flight`.
+    delay: usize,
+    /// Ticks of delay on top of the base (a congested bus: a delay burst);
+    /// set per tick by the experiment.
+    pub extra_delay: usize,
+    /// How late the runtime's tick ran this tick [s]: the previous command
+    /// acts that long into the tick (jitter); set per tick by the experiment.
+    pub late_s: f64,
+    /// The setpoint the drive acted on last tick.
+    applied: f64,
     /// The wearer's K_h, B_h, following the true mode's with a lag.
     impedance: (f64, f64),
     follow: f64,
@@ -74,7 +84,24 @@ impl Scene {
         let impedance = subject.modes[m.mode.min(subject.modes.len() - 1)];
         let follow = if setup.impedance_time_constant_s > 0.0 { 1.0 - (-ts / setup.impedance_time_constant_s).exp() } else { 1.0 };
         let p = subject.plant;
-        Self { subject, motion, sensors, drive, ts, in_flight, impedance, follow, moves_from: None, m, p, s }
+        Self {
+            subject,
+            motion,
+            sensors,
+            drive,
+            ts,
+            in_flight,
+            delay,
+            extra_delay: 0,
+            late_s: 0.0,
+            applied: 0.0,
+            impedance,
+            follow,
+            moves_from: None,
+            m,
+            p,
+            s,
+        }
     }
 
     /// Start tick `k`: the wearer's motion and impedance at its time, and
@@ -100,13 +127,30 @@ impl Scene {
     /// the plant is integrated with the wearer's intended angle offset by
     /// `intent_offset` [rad]. False when the plant diverged.
     pub fn act(&mut self, command: f64, enabled: bool, intent_offset: f64) -> bool {
+        // The drive acts on the newest setpoint that has arrived: with a
+        // delay burst the queue grows and the drive holds the last one; when
+        // it ends, the backlog arrives at once and the newest of it counts.
         self.in_flight.push_back(command);
-        let applied = self.in_flight.pop_front().unwrap_or(command);
+        let previous = self.applied;
+        let mut arrived = None;
+        while self.in_flight.len() > self.delay + self.extra_delay {
+            arrived = self.in_flight.pop_front();
+        }
+        let applied = arrived.unwrap_or(previous);
+        self.applied = applied;
         let m = &self.m;
         let thigh = [-m.hip[0], -m.hip[1], -m.hip[2]];
         let phi_eq = human::equilibrium_for(&self.p, m.knee[0], m.knee[1], m.knee[2], thigh) + intent_offset;
         let u = Input { omega_cmd: applied, enabled, phi_eq, dphi_eq: m.knee[1], thigh };
-        self.s = self.p.step(&self.drive, &self.s, &u, self.ts, 5);
+        // A late tick: the previous setpoint holds for `late_s` of this one.
+        let late = self.late_s.clamp(0.0, self.ts);
+        if late > 0.0 {
+            let held = Input { omega_cmd: previous, ..u };
+            self.s = self.p.step(&self.drive, &self.s, &held, late, 5);
+        }
+        if self.ts - late > 0.0 {
+            self.s = self.p.step(&self.drive, &self.s, &u, self.ts - late, 5);
+        }
         self.s.phi_r.is_finite() && self.s.phi_r.abs() <= 1e3
     }
 
@@ -124,4 +168,50 @@ fn segment_pose(m: &MotionSample, s: &State, yaw_rate: f64) -> SegmentPose {
     let foot = shank - m.ankle[0];
     let (dthigh, dshank) = (-m.hip[1], -m.hip[1] + s.dphi_h);
     SegmentPose { angle: [thigh, shank, foot], rate: [dthigh, dshank, dshank - m.ankle[1]], yaw_rate, roll: m.hip_adduction }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::setup::{Experiment, Setup};
+
+    fn scene() -> Scene {
+        let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper-physical.gains")).unwrap();
+        let g = exo_runtime::decode(&bytes).unwrap();
+        let mut setup = Setup::new(Experiment::Gait, 1.0, 1);
+        setup.delay_ticks = Some(1);
+        Scene::new(&g, &g, &setup)
+    }
+
+    #[test]
+    fn a_delay_burst_holds_the_last_setpoint_then_the_newest_of_the_backlog_acts() {
+        let mut s = scene();
+        // One tick of design delay: the command of tick k acts in tick k+1.
+        let mut applied = Vec::new();
+        for (k, command) in [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0].into_iter().enumerate() {
+            s.extra_delay = if (2..4).contains(&k) { 2 } else { 0 };
+            assert!(s.act(command, true, 0.0));
+            applied.push(s.applied);
+        }
+        // 0 (the queue's start), 10; the burst: 10 held while 20, 30, 40 wait;
+        // it ends: 20, 30, 40 arrive at once and 40, the newest, acts (50 is
+        // one design tick behind it); then 50, 60.
+        assert_eq!(applied, [0.0, 10.0, 10.0, 10.0, 40.0, 50.0, 60.0]);
+    }
+
+    #[test]
+    fn a_late_tick_lets_the_previous_setpoint_act_for_its_lateness() {
+        // The same plant, the same commands: only the split of the tick differs.
+        let (mut on_time, mut late) = (scene(), scene());
+        for s in [&mut on_time, &mut late] {
+            assert!(s.act(0.0, true, 0.0) && s.act(0.0, true, 0.0));
+        }
+        late.late_s = 0.004;
+        // 200 rad/s now: on time it acts from the next tick on; late, the
+        // tick after that starts with 4 ms of the old setpoint.
+        for s in [&mut on_time, &mut late] {
+            assert!(s.act(200.0, true, 0.0) && s.act(200.0, true, 0.0));
+        }
+        assert!(late.s.phi_w < on_time.s.phi_w - 1e-4, "late {} vs on time {}", late.s.phi_w, on_time.s.phi_w);
+    }
 }

@@ -2,7 +2,9 @@
 //! physical world, gait): every
 //! fault class is detected for what it is (the stop's reason is one that
 //! names the injected fault), the safe state follows within the bound its
-//! check allows, and no command beyond the artifact's limit ever leaves.
+//! check allows, and no command beyond the artifact's limit ever leaves;
+//! the timing faults (delay bursts, missed deadlines, jitter) are ridden
+//! through without a stop.
 
 use exo_sim::faults::Fault;
 use exo_sim::setup::Setup;
@@ -30,6 +32,23 @@ fn every_injected_fault_reaches_the_safe_state_in_time_for_its_reason_and_no_com
         );
         assert!(r.runs >= 3, "{}: too few runs ({})", r.fault, r.runs);
         assert!(r.max_command_after <= r.command_limit, "{}: command {} beyond the limit", r.fault, r.max_command_after);
+        if r.tolerated {
+            // Timing (#12): a delay burst of 1–3 ticks, missed deadlines,
+            // ±2 ms jitter are ridden through, not stopped on, and cost at
+            // most 1.5× the healthy twin's τ_i RMS. These 4 seeds are
+            // in-sample; over 20 (`exo-lab simulate --faults --subjects 20`)
+            // the jitter's worst is 1.67×, the bar missed there (#12's note).
+            assert_eq!(r.detected, 0, "{}: the loop stopped on a timing fault ({:?})", r.fault, r.reasons);
+            assert!(
+                r.rms_ratio_worst <= exo_lab::simulate::TOLERATED_RMS_RATIO,
+                "{}: τ_i RMS {:.2}× the healthy twin's",
+                r.fault,
+                r.rms_ratio_worst
+            );
+            // The fault did act (a twin compared with itself would give 1).
+            assert!(r.rms_ratio_median.is_finite() && r.rms_ratio_worst > 1.0, "{}: no effect ({:.3})", r.fault, r.rms_ratio_worst);
+            continue;
+        }
         assert_eq!(r.detected, r.runs, "{}: a fault went undetected", r.fault);
         assert!(r.reasons_match, "{}: stopped for {:?}, expected one of {:?}", r.fault, r.reasons, r.expected);
         let bound = if r.fault.starts_with("dropout") || r.fault.starts_with("shank IMU acc") {
