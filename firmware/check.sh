@@ -12,8 +12,9 @@ cargo fmt --all -- --check
 cargo clippy -q --release -p exo-firmware -p exo-firmware-record --all-targets -- -D warnings
 cargo clippy -q --release -p exo-firmware-stm32g4 --target $T -- -D warnings
 mkdir -p target/check
-[ -f target/check/inputs.bin ] || : >target/check/inputs.bin # any file: clippy only needs the path
-EXO_FIRMWARE_INPUTS="$PWD/target/check/inputs.bin" EXO_HOST_CHECKSUM=0 \
+[ -f target/check/inputs.bin ] || : >target/check/inputs.bin # any files: clippy only needs the paths
+[ -f target/check/signed.gains ] || : >target/check/signed.gains
+EXO_FIRMWARE_INPUTS="$PWD/target/check/inputs.bin" EXO_FIRMWARE_GAINS="$PWD/target/check/signed.gains" EXO_HOST_CHECKSUM=0 \
   cargo clippy -q --release -p exo-firmware-qemu --target $T -- -D warnings
 echo "== firmware: host tests of its logic (recording, telemetry framing)"
 cargo test -q -p exo-firmware

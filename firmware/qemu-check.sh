@@ -24,10 +24,10 @@ KNOWN_OVER="flash stack"
 TICKS=4400 # 10 s of estimator settling, the operator's arm, then 12 s of walking
 
 mkdir -p target/check
-host=$(cargo run --release -q -p exo-firmware-record -- ../gains/paper-physical.gains target/check/inputs.bin $TICKS)
+host=$(cargo run --release -q -p exo-firmware-record -- ../gains/paper-physical.gains target/check/inputs.bin $TICKS target/check/signed.gains)
 echo "host: $host"
 checksum=$(sed -n 's/.*host_checksum=\([0-9a-f]*\).*/\1/p' <<<"$host")
-EXO_FIRMWARE_INPUTS="$PWD/target/check/inputs.bin" EXO_HOST_CHECKSUM="$checksum" \
+EXO_FIRMWARE_INPUTS="$PWD/target/check/inputs.bin" EXO_FIRMWARE_GAINS="$PWD/target/check/signed.gains" EXO_HOST_CHECKSUM="$checksum" \
   cargo build --release -q -p exo-firmware-qemu --target thumbv7em-none-eabihf
 out=$(timeout 600 qemu-system-arm -M mps2-an386 -nographic -semihosting-config enable=on,target=native \
   -icount shift=0 -kernel target/thumbv7em-none-eabihf/release/exo-firmware-qemu) || { echo "$out"; echo "qemu-check: the target run failed"; exit 1; }

@@ -7,4 +7,5 @@ fn main() {
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-env-changed=EXO_FIRMWARE_INPUTS");
     println!("cargo:rerun-if-env-changed=EXO_HOST_CHECKSUM");
+    println!("cargo:rerun-if-env-changed=EXO_FIRMWARE_GAINS");
 }

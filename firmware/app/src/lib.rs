@@ -37,6 +37,7 @@ pub struct Bilateral<'g> {
 }
 
 impl<'g> Bilateral<'g> {
+    #[inline(always)] // built in its static's place, not copied there
     pub fn new(gains: &'g CheckedGains, kind: ControllerKind) -> Self {
         Self { gains, legs: [LegRuntime::new(gains, kind), LegRuntime::new(gains, kind)] }
     }

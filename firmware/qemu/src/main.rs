@@ -22,7 +22,8 @@ use exo_firmware::{Bilateral, Checksum, Outgoing};
 use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::supervisor::State;
 
-static GAINS: &[u8] = include_bytes!("../../../gains/paper-physical.gains");
+/// gains/paper-physical.gains signed by the record tool's test key.
+static GAINS: &[u8] = include_bytes!(env!("EXO_FIRMWARE_GAINS"));
 static INPUTS: &[u8] = include_bytes!(env!("EXO_FIRMWARE_INPUTS"));
 const HOST_CHECKSUM: &str = env!("EXO_HOST_CHECKSUM");
 const PAINT: u32 = 0x5A5A_A5A5;

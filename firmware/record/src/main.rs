@@ -1,10 +1,13 @@
-//! `exo-firmware-record GAINS OUT TICKS`: walks the simulated wearer with
+//! `exo-firmware-record GAINS OUT TICKS [SIGNED]`: walks the simulated wearer with
 //! the firmware's two-leg runtime in the loop (the left leg drives the
 //! simulated drive; the right leg gets the same frames), writes the frames
 //! and operator edges of every tick to OUT (firmware::recording), replays
 //! OUT through a fresh runtime as the QEMU check will, and prints the
 //! host's checksum of that replay: `host_checksum=<hex> ticks=<n>
-//! running_ticks=<n> armed_at=<tick>`.
+//! running_ticks=<n> armed_at=<tick>`. With SIGNED, also writes GAINS
+//! signed by a fixed test key there: the QEMU check decodes a signed
+//! artifact, the production path (its signature check is the decode's
+//! largest cost in flash and stack).
 
 use exo_firmware::recording::{Recording, Writer};
 use exo_firmware::{Bilateral, Checksum, Outgoing};
@@ -20,9 +23,13 @@ const TICK_US: u32 = 5000;
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let [gains_path, out_path, ticks] = &args[..] else {
-        eprintln!("usage: exo-firmware-record GAINS OUT TICKS");
-        return ExitCode::from(2);
+    let (gains_path, out_path, ticks, signed_path) = match &args[..] {
+        [g, o, t] => (g, o, t, None),
+        [g, o, t, s] => (g, o, t, Some(s)),
+        _ => {
+            eprintln!("usage: exo-firmware-record GAINS OUT TICKS [SIGNED]");
+            return ExitCode::from(2);
+        }
     };
     let Ok(ticks) = ticks.parse::<u32>() else {
         eprintln!("error: TICKS `{ticks}` is not a number");
@@ -42,6 +49,12 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if let Some(path) = signed_path {
+        if let Err(e) = std::fs::write(path, sign(&bytes)) {
+            eprintln!("error: {path}: {e}");
+            return ExitCode::from(2);
+        }
+    }
     let (recording, live, running, armed_at) = record(&g, ticks);
     if let Err(e) = std::fs::write(out_path, &recording) {
         eprintln!("error: {out_path}: {e}");
@@ -98,6 +111,17 @@ fn record(g: &exo_runtime::CheckedGains, ticks: u32) -> (Vec<u8>, Checksum, u32,
         sense(k + 1, &mut scene, &mut nodes, &mut pending);
     }
     (bytes, sum, running, armed_at.unwrap_or(u32::MAX))
+}
+
+/// `artifact` signed by the test key (seed 7…7; a key no one trusts).
+fn sign(artifact: &[u8]) -> Vec<u8> {
+    let pair = ed25519_compact::KeyPair::from_seed(ed25519_compact::Seed::new([7; 32]));
+    let mut out = artifact.to_vec();
+    out.resize(artifact.len() + exo_runtime::core::artifact::SIGNATURE_LEN, 0);
+    let n = exo_runtime::core::artifact::append_signature(&mut out, artifact.len(), &pair.pk, |m| *pair.sk.sign(m, None))
+        .expect("a decoded artifact signs");
+    out.truncate(n);
+    out
 }
 
 /// The replay the QEMU check runs, on the host.

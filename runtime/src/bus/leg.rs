@@ -38,6 +38,7 @@ pub struct LegBus {
 }
 
 impl LegBus {
+    #[inline(always)]
     pub fn new(g: &CheckedGains) -> Self {
         Self {
             drive: Drive::new(&g.can, g.limits.max_motor_velocity_rad_s, g.limits.max_motor_slew_rad_s2),
@@ -120,6 +121,8 @@ pub struct LegRuntime {
 }
 
 impl LegRuntime {
+    // Inlined: built straight into its caller's place (a microcontroller's static), not copied there (#16).
+    #[inline(always)]
     pub fn new(g: &CheckedGains, kind: crate::core::control::ControllerKind) -> Self {
         Self { leg: crate::core::tick::Leg::new(kind), bus: LegBus::new(g) }
     }

@@ -18,7 +18,7 @@ use crate::bound;
 use serde::{Deserialize, Serialize};
 
 /// Motor, drive, gear and F/T sensor of one knee (datasheet values).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Actuator {

@@ -31,7 +31,7 @@ pub const STATE_DIM: usize = PLANT_STATES + MAX_COMMANDS_IN_FLIGHT;
 pub const NAME_LEN: usize = 16;
 
 /// The artifact body.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Gains {
     /// Subject identifier from the parameter file.
     pub subject: String<64>,
@@ -76,7 +76,7 @@ pub struct Gains {
 }
 
 /// Gains and human impedance of one Markov mode.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModeGains {
     /// Mode name, e.g. `LR`.
     pub name: String<NAME_LEN>,
@@ -91,7 +91,7 @@ pub struct ModeGains {
 }
 
 /// Robot constants used at run time (from the subject's `[robot]` and `[attachment]`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RobotConstants {
     /// SEA spring stiffness [Nm/rad].
     pub k_s: f32,
@@ -116,7 +116,7 @@ pub struct RobotConstants {
 }
 
 /// Summary of the proofs the compiler ran before writing the artifact.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Certificate {
     /// Penalty μ used by the robust regulator; `+inf` for μ = ∞.
     pub mu: f32,
@@ -408,11 +408,23 @@ fn load<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8],
 
 /// The parse and the rules, in a frame of their own that has returned
 /// before the proof runs.
+///
+/// The gains are parsed in place (serde's `deserialize_in_place`, field by
+/// field into the slot): the parse holds no second `Gains` on the stack.
 #[inline(never)]
 fn parse_into<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], ArtifactError> {
-    let (gains, proof) = postcard::take_from_bytes::<Gains>(body).map_err(|_| ArtifactError::Malformed)?;
-    CheckedGains::check_into(gains, slot)?;
-    Ok(proof)
+    let checked = match slot {
+        Some(c) => c,
+        None => slot.insert(CheckedGains { gains: Gains::default(), derived: Derived::UNSET }),
+    };
+    let mut de = postcard::Deserializer::from_bytes(body);
+    let parsed = Gains::deserialize_in_place(&mut de, &mut checked.gains).map_err(|_| ArtifactError::Malformed);
+    let proof = parsed.and_then(|()| de.finalize().map_err(|_| ArtifactError::Malformed));
+    let verdict = proof.and_then(|p| checked.derive().map(|()| p).map_err(ArtifactError::from));
+    if verdict.is_err() {
+        *slot = None;
+    }
+    verdict
 }
 
 /// The provenance digest stored in a (checksum-valid) artifact's header.

@@ -75,10 +75,11 @@ pub struct CycleEvents {
 }
 
 /// The speed class of a declared gait.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum SpeedClass {
+    #[default]
     VerySlow,
     Slow,
     Free,

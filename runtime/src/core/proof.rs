@@ -121,7 +121,9 @@ pub fn encode(header: &ProofHeader, modes: &[ModeProof], out: &mut [u8]) -> Opti
 /// the `Gains` body, nothing after it).
 #[inline(never)] // its own frame, apart from the parse's (a microcontroller's stack)
 pub fn verify(gains: &Gains, section: &[u8]) -> Result<(), ProofError> {
-    let (header, records) = postcard::take_from_bytes::<ProofHeader>(section).map_err(|_| ProofError::Malformed)?;
+    let mut rest = section;
+    let header = HeaderView::read(&mut rest)?;
+    let records = rest;
     let n = header.kept.count_ones() as usize;
     if n == 0 {
         return Err(ProofError::Shape("no state is covered"));
@@ -132,17 +134,15 @@ pub fn verify(gains: &Gains, section: &[u8]) -> Result<(), ProofError> {
     let kept = kept_states(header.kept);
     let modes = gains.modes.len();
     // Shapes of every record, and nothing after the last.
-    let mut rest = records;
     for _ in 0..modes {
-        let (m, r) = postcard::take_from_bytes::<ModeProof>(rest).map_err(|_| ProofError::Malformed)?;
-        let finite = m.f.iter().chain(&m.g).chain(&m.p).all(|v| v.is_finite());
+        let m = ModeView::read(&mut rest)?;
+        let finite = m.f.iter().chain(m.g.iter()).chain(m.p.iter()).all(|v| v.is_finite());
         if m.f.len() != n * n || m.g.len() != n || m.p.len() != n * (n + 1) / 2 || !finite {
             return Err(ProofError::Shape("each mode needs a finite n × n F̂, n-vector Ĝ and upper triangle of P̂"));
         }
         if m.p.iter().any(|v| v.abs() > 1.0) {
             return Err(ProofError::Shape("P̂ is normalised to P̂ ⪯ I: no entry may exceed 1 in magnitude"));
         }
-        rest = r;
     }
     if !rest.is_empty() {
         return Err(ProofError::Malformed);
@@ -156,7 +156,7 @@ pub fn verify(gains: &Gains, section: &[u8]) -> Result<(), ProofError> {
         // K̂ = K T over the covered states.
         let mut k_hat = [0f64; STATE_DIM];
         for (c, kc) in k_hat.iter_mut().enumerate().take(n) {
-            *kc = (0..n).map(|r| mode.k[kept[r]] as f64 * header.t[r * n + c] as f64).sum();
+            *kc = (0..n).map(|r| mode.k[kept[r]] as f64 * header.t.get(r * n + c) as f64).sum();
         }
         if !mode_decreases(gains, records, a, n, &k_hat)? {
             return Err(ProofError::Fails { mode: a, inequality: "P̂ − Âᵀ Ψ Â ≻ 0" });
@@ -167,32 +167,31 @@ pub fn verify(gains: &Gains, section: &[u8]) -> Result<(), ProofError> {
 
 /// Whether mode `a`'s certificate holds: `P̂_a ≻ 0` (else the error), and
 /// `P̂_a − Σ_b p_ab Âᵀ P̂_b Â ≻ 0` (= `P̂_a − Âᵀ Ψ_a Â`). Its own frame,
-/// about 3 KB: one closed loop Â and one matrix in f64, the other modes'
-/// P̂ read one triangle at a time (a microcontroller's stack, #16).
+/// about 2 KB: one closed loop Â and one matrix in f64; the records are
+/// read where they lie (a microcontroller's stack, #16).
 #[inline(never)]
 fn mode_decreases(gains: &Gains, records: &[u8], a: usize, n: usize, k_hat: &[f64; STATE_DIM]) -> Result<bool, ProofError> {
+    let this = ModeView::at(records, a)?;
+    let mut m = unpack(this.p, n);
+    if !positive_definite(&mut m, n) {
+        return Err(ProofError::Fails { mode: a, inequality: "P̂ ≻ 0" });
+    }
     let mut a_cl: Square = [0.0; SQUARE];
-    let mut m = {
-        let this = record(records, a)?;
-        if !positive_definite(&mut unpack(&this.p, n), n) {
-            return Err(ProofError::Fails { mode: a, inequality: "P̂ ≻ 0" });
+    for r in 0..n {
+        for c in 0..n {
+            a_cl[r * n + c] = this.f.get(r * n + c) as f64 + this.g.get(r) as f64 * k_hat[c];
         }
-        for r in 0..n {
-            for c in 0..n {
-                a_cl[r * n + c] = this.f[r * n + c] as f64 + this.g[r] as f64 * k_hat[c];
-            }
-        }
-        unpack(&this.p, n)
-    };
+    }
+    let mut m = unpack(this.p, n);
     for b in 0..gains.modes.len() {
         let w = gains.chain.get(a).and_then(|row| row.get(b)).copied().unwrap_or(0.0) as f64;
         if w == 0.0 {
             continue;
         }
-        let p_b = triangle(records, b)?;
+        let p_b = ModeView::at(records, b)?.p;
         let p = |i: usize, j: usize| {
             let (r, c) = if i <= j { (i, j) } else { (j, i) };
-            p_b.get(r * n - r * (r + 1) / 2 + c).copied().unwrap_or(f32::NAN) as f64
+            p_b.get(r * n - r * (r + 1) / 2 + c) as f64
         };
         for c in 0..n {
             // u = P̂_b Â e_c, then column c of Âᵀ P̂_b Â.
@@ -209,6 +208,91 @@ fn mode_decreases(gains: &Gains, records: &[u8], a: usize, n: usize, k_hat: &[f6
     Ok(positive_definite(&mut m, n))
 }
 
+/// A `heapless::Vec<f32, N>` of the section, read where it lies: postcard
+/// writes a varint length, then each f32 as 4 little-endian bytes
+/// (postcard's wire format, v1). Reading in place keeps the loader's
+/// stack small; a test holds it equal to postcard's own decoding.
+#[derive(Debug, Clone, Copy)]
+struct Floats<'a>(&'a [u8]);
+
+impl<'a> Floats<'a> {
+    /// Take one from the front of `bytes`, refusing more than `max` values
+    /// (the Vec's capacity, as postcard would).
+    fn read(bytes: &mut &'a [u8], max: usize) -> Result<Self, ProofError> {
+        let n = varint(bytes)?;
+        if n > max as u64 {
+            return Err(ProofError::Malformed);
+        }
+        let len = n as usize * 4;
+        let (run, rest) = (bytes.get(..len).ok_or(ProofError::Malformed)?, &bytes[len..]);
+        *bytes = rest;
+        Ok(Self(run))
+    }
+
+    fn len(&self) -> usize {
+        self.0.len() / 4
+    }
+
+    /// Value `i` (NaN past the end, which no check passes).
+    fn get(&self, i: usize) -> f32 {
+        self.0.get(4 * i..4 * i + 4).map_or(f32::NAN, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    fn iter(&self) -> impl Iterator<Item = f32> + 'a {
+        self.0.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+}
+
+/// A postcard varint (LEB128, at most 10 bytes for a u64) from the front of `bytes`.
+fn varint(bytes: &mut &[u8]) -> Result<u64, ProofError> {
+    let mut value = 0u64;
+    for i in 0..10 {
+        let (&b, rest) = bytes.split_first().ok_or(ProofError::Malformed)?;
+        *bytes = rest;
+        value |= ((b & 0x7F) as u64) << (7 * i);
+        if b & 0x80 == 0 {
+            return Ok(value);
+        }
+    }
+    Err(ProofError::Malformed)
+}
+
+/// [`ProofHeader`], read in place.
+struct HeaderView<'a> {
+    kept: u16,
+    t: Floats<'a>,
+}
+
+impl<'a> HeaderView<'a> {
+    fn read(bytes: &mut &'a [u8]) -> Result<Self, ProofError> {
+        let kept = u16::try_from(varint(bytes)?).map_err(|_| ProofError::Malformed)?;
+        Ok(Self { kept, t: Floats::read(bytes, SQUARE)? })
+    }
+}
+
+/// [`ModeProof`], read in place.
+#[derive(Clone, Copy)]
+struct ModeView<'a> {
+    f: Floats<'a>,
+    g: Floats<'a>,
+    p: Floats<'a>,
+}
+
+impl<'a> ModeView<'a> {
+    fn read(bytes: &mut &'a [u8]) -> Result<Self, ProofError> {
+        Ok(Self { f: Floats::read(bytes, SQUARE)?, g: Floats::read(bytes, STATE_DIM)?, p: Floats::read(bytes, TRIANGLE)? })
+    }
+
+    /// Record `index` of `records`.
+    fn at(records: &'a [u8], index: usize) -> Result<Self, ProofError> {
+        let mut rest = records;
+        for _ in 0..index.min(MAX_MODES) {
+            Self::read(&mut rest)?;
+        }
+        Self::read(&mut rest)
+    }
+}
+
 fn kept_states(mask: u16) -> [usize; STATE_DIM] {
     let mut out = [0; STATE_DIM];
     let mut n = 0;
@@ -222,59 +306,12 @@ fn kept_states(mask: u16) -> [usize; STATE_DIM] {
 }
 
 /// The `index`-th mode record (the shapes were checked before).
-fn record(records: &[u8], index: usize) -> Result<ModeProof, ProofError> {
-    let mut rest = records;
-    for _ in 0..index.min(MAX_MODES) {
-        rest = postcard::take_from_bytes::<ModeProof>(rest).map_err(|_| ProofError::Malformed)?.1;
-    }
-    postcard::take_from_bytes::<ModeProof>(rest).map(|(m, _)| m).map_err(|_| ProofError::Malformed)
-}
-
-/// A symmetric `n × n` matrix from its upper triangle.
-/// Only the P̂ triangle of record `index`: F̂ and Ĝ are read past, not kept.
-fn triangle(records: &[u8], index: usize) -> Result<heapless::Vec<f32, TRIANGLE>, ProofError> {
-    let mut rest = records;
-    for _ in 0..index.min(MAX_MODES) {
-        rest = postcard::take_from_bytes::<TriangleOnly>(rest).map_err(|_| ProofError::Malformed)?.1;
-    }
-    postcard::take_from_bytes::<TriangleOnly>(rest).map(|(m, _)| m.p).map_err(|_| ProofError::Malformed)
-}
-
-/// A [`ModeProof`] as postcard lays it out, keeping only P̂.
-#[derive(Deserialize)]
-struct TriangleOnly {
-    _f: Skipped,
-    _g: Skipped,
-    p: heapless::Vec<f32, TRIANGLE>,
-}
-
-/// A sequence of f32 read and dropped (postcard is not self-describing: a
-/// reader walks what it skips).
-struct Skipped;
-
-impl<'de> Deserialize<'de> for Skipped {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct Walk;
-        impl<'de> serde::de::Visitor<'de> for Walk {
-            type Value = Skipped;
-            fn expecting(&self, f: &mut core::fmt::Formatter) -> core::fmt::Result {
-                f.write_str("a sequence of f32")
-            }
-            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Skipped, A::Error> {
-                while seq.next_element::<f32>()?.is_some() {}
-                Ok(Skipped)
-            }
-        }
-        d.deserialize_seq(Walk)
-    }
-}
-
-fn unpack(triangle: &[f32], n: usize) -> Square {
+fn unpack(triangle: Floats, n: usize) -> Square {
     let mut m: Square = [0.0; SQUARE];
     let mut i = 0;
     for r in 0..n {
         for c in r..n {
-            let v = triangle.get(i).copied().unwrap_or(f32::NAN) as f64;
+            let v = triangle.get(i) as f64;
             m[r * n + c] = v;
             m[c * n + r] = v;
             i += 1;
@@ -327,9 +364,69 @@ mod tests {
         assert!(!positive_definite(&mut m, 2));
     }
 
+    /// The postcard bytes of a Vec of f32, as the compiler writes them.
+    fn floats(values: &[f32]) -> heapless::Vec<u8, 2048> {
+        let v: heapless::Vec<f32, SQUARE> = values.iter().copied().collect();
+        let mut out = [0u8; 2048];
+        heapless::Vec::from_slice(postcard::to_slice(&v, &mut out).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn records_read_in_place_equal_postcards_own_decoding() {
+        let mut seed = 0x1234_5678_u32;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            seed
+        };
+        for case in 0..200 {
+            // Lengths across the varint's one- and two-byte forms (≥ 128 values).
+            let len = |max: usize, r: u32| (r as usize) % (max + 1);
+            let rand_vec = |n: usize, next: &mut dyn FnMut() -> u32| -> heapless::Vec<f32, SQUARE> {
+                (0..n).map(|_| f32::from_bits(next() & 0x7F7F_FFFF) * if next() & 1 == 0 { 1.0 } else { -1.0 }).collect()
+            };
+            let (nf, ng, np) = (len(SQUARE, next()), len(STATE_DIM, next()), len(TRIANGLE, next()));
+            let m = ModeProof {
+                f: rand_vec(nf, &mut next),
+                g: rand_vec(ng, &mut next).into_iter().collect(),
+                p: rand_vec(np, &mut next).into_iter().collect(),
+            };
+            let h = ProofHeader { kept: next() as u16, t: rand_vec(len(SQUARE, next()), &mut next) };
+            let mut buf = [0u8; 4096];
+            let used = postcard::to_slice(&h, &mut buf).unwrap().len();
+            let used = used + postcard::to_slice(&m, &mut buf[used..]).unwrap().len();
+            let bytes = &buf[..used];
+            let mut rest = bytes;
+            let hv = HeaderView::read(&mut rest).unwrap();
+            let mv = ModeView::read(&mut rest).unwrap();
+            assert!(rest.is_empty(), "case {case}");
+            assert_eq!(hv.kept, h.kept);
+            assert!(hv.t.iter().eq(h.t.iter().copied()) && mv.f.iter().eq(m.f.iter().copied()), "case {case}");
+            assert!(mv.g.iter().eq(m.g.iter().copied()) && mv.p.iter().eq(m.p.iter().copied()), "case {case}");
+            // Cut anywhere: both refuse.
+            for cut in [0, 1, used / 2, used - 1] {
+                let mut r = &bytes[..cut];
+                let ours = HeaderView::read(&mut r).and_then(|_| ModeView::read(&mut r)).is_ok();
+                let theirs = postcard::take_from_bytes::<ProofHeader>(&bytes[..cut])
+                    .and_then(|(_, r)| postcard::take_from_bytes::<ModeProof>(r))
+                    .is_ok();
+                assert_eq!(ours, theirs, "case {case}, cut at {cut}");
+                assert!(!ours);
+            }
+        }
+        // More values than the Vec holds: postcard refuses, so do we.
+        let mut over = [0u8; 8];
+        let n = postcard::to_slice(&(TRIANGLE as u32 + 1), &mut over).unwrap().len();
+        let mut r = &over[..n];
+        assert!(Floats::read(&mut r, TRIANGLE).is_err());
+    }
+
     #[test]
     fn a_triangle_unpacks_symmetric() {
-        let m = unpack(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 3);
+        let bytes = floats(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        let mut r = &bytes[..];
+        let m = unpack(Floats::read(&mut r, TRIANGLE).unwrap(), 3);
         assert_eq!(&m[..9], &[1.0, 2.0, 3.0, 2.0, 4.0, 5.0, 3.0, 5.0, 6.0]);
         assert_eq!(kept_states(0b1000_1010_1111)[..7], [0, 1, 2, 3, 5, 7, 11]);
     }

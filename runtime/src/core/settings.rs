@@ -11,11 +11,12 @@ use crate::bound;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// The continuous model variant the gains were synthesised on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "lowercase")]
 pub enum ModelVariant {
     /// Eqs. (1)–(7) of the paper with its closure τ̇_i + τ̇_h = τ̇_r.
+    #[default]
     Derived,
     /// The Appendix's matrix entries as printed.
     Appendix,
@@ -25,7 +26,7 @@ pub enum ModelVariant {
 
 /// The wearer's body (the simulated wearer's segments and the feasibility
 /// check's thigh come from it: [`crate::core::normative::Segments::winter`]).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Wearer {
@@ -44,7 +45,7 @@ impl Wearer {
 
 /// The gait the subject is to walk: a normative speed class (Schwartz 2008)
 /// and the stride time. The feasibility check and the simulated wearer use it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct GaitDemand {
@@ -61,20 +62,22 @@ impl GaitDemand {
 }
 
 /// The inner-loop regulator.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// Robust LQR for discrete-time MJLS (Algorithm 3).
+    #[default]
     Rlqr,
     /// Nominal MJLS LQR (coupled Riccati), certified against the same uncertainty.
     Lqr,
 }
 
 /// K_d of eq. (18): the paper's `B_h / B_a` of each mode, or one value.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Default, Debug, Clone, Copy, PartialEq)]
 pub enum DerivativeGain {
     /// `"eq18"`: `K_d = B_h,θ / B_a` in every mode θ.
+    #[default]
     Eq18,
     /// One K_d for every mode [s].
     Seconds(f32),
@@ -147,7 +150,7 @@ impl schemars::JsonSchema for DerivativeGain {
 
 /// Outer interaction-torque loop (eq. 18, scaled, with the link feed-forward):
 /// `τ_r^d = −c (K_p τ_i + K_d τ̇_i) + f (J_r φ̈_r + B_r φ̇_r)`, `K_p = 1`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct OuterLoop {
@@ -198,7 +201,7 @@ impl OuterLoop {
 }
 
 /// IMU estimator settings (Algorithm 1).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct EstimatorConfig {
@@ -256,18 +259,19 @@ impl EstimatorConfig {
 }
 
 /// Gait detector variant.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "lowercase")]
 pub enum GaitVariant {
     /// Algorithm 2 as printed.
+    #[default]
     Paper,
     /// Foot-gyro events, timed boundaries and dwell times.
     Robust,
 }
 
 /// Gait-phase detector settings (Algorithm 2).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct GaitConfig {
@@ -324,7 +328,7 @@ impl GaitConfig {
 }
 
 /// Supervisor limits.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Limits {
@@ -388,11 +392,12 @@ impl Limits {
 }
 
 /// CiA 402 velocity command path on the EPOS.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum DriveMode {
     /// EPOS Velocity Mode (−2), setpoint 0x206B: the paper's hardware.
+    #[default]
     EposVelocity,
     /// CiA 402 profile velocity (3), target 0x60FF.
     ProfileVelocity,
@@ -400,7 +405,7 @@ pub enum DriveMode {
 
 /// Bus addresses and timing. The identifier rules (no two frames alike, none
 /// on NMT or SYNC) belong to the bus: `bus::ids`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct CanConfig {
@@ -459,7 +464,7 @@ impl CanConfig {
 }
 
 /// PID transparency baseline on τ_i (output: motor velocity).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct PidConfig {
