@@ -26,3 +26,16 @@ if [ -n "$size" ]; then
 fi
 echo "== firmware: the QEMU check (Cortex-M4F, bit for bit against the host)"
 ./qemu-check.sh
+echo "== firmware: its UART telemetry decodes (telemetry.py on the replay's stream)"
+python3 telemetry.py target/check/telemetry.bin > target/check/telemetry.csv
+python3 - <<'PY'
+import csv
+rows = list(csv.DictReader(open("target/check/telemetry.csv")))
+ticks = int(open("target/check/inputs.bin", "rb").read()[8:12][::-1].hex(), 16)
+assert len(rows) == 2 * ticks, (len(rows), ticks)
+assert [r["leg"] for r in rows[:2]] == ["0", "1"]
+assert all(r["tick"] == str(i // 2) for i, r in enumerate(rows))
+running = [r for r in rows if r["supervisor"] == "running"]
+assert running and all(r["reason"] == "" for r in running), "running with a latched reason"
+print(f"telemetry: {len(rows)} records decoded, {len(running)} running, ticks in order")
+PY

@@ -24,7 +24,8 @@ KNOWN_OVER="flash stack"
 TICKS=4400 # 10 s of estimator settling, the operator's arm, then 12 s of walking
 
 mkdir -p target/check
-host=$(cargo run --release -q -p exo-firmware-record -- ../gains/paper-physical.gains target/check/inputs.bin $TICKS target/check/signed.gains)
+host=$(cargo run --release -q -p exo-firmware-record -- ../gains/paper-physical.gains target/check/inputs.bin $TICKS \
+  target/check/signed.gains target/check/telemetry.bin)
 echo "host: $host"
 checksum=$(sed -n 's/.*host_checksum=\([0-9a-f]*\).*/\1/p' <<<"$host")
 EXO_FIRMWARE_INPUTS="$PWD/target/check/inputs.bin" EXO_FIRMWARE_GAINS="$PWD/target/check/signed.gains" EXO_HOST_CHECKSUM="$checksum" \

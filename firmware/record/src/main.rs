@@ -1,4 +1,4 @@
-//! `exo-firmware-record GAINS OUT TICKS [SIGNED]`: walks the simulated wearer with
+//! `exo-firmware-record GAINS OUT TICKS [SIGNED [TELEMETRY]]`: walks the simulated wearer with
 //! the firmware's two-leg runtime in the loop (the left leg drives the
 //! simulated drive; the right leg gets the same frames), writes the frames
 //! and operator edges of every tick to OUT (firmware::recording), replays
@@ -7,7 +7,9 @@
 //! running_ticks=<n> armed_at=<tick>`. With SIGNED, also writes GAINS
 //! signed by a fixed test key there: the QEMU check decodes a signed
 //! artifact, the production path (its signature check is the decode's
-//! largest cost in flash and stack).
+//! largest cost in flash and stack). With TELEMETRY, the replay's telemetry
+//! as the firmware sends it on its UART (COBS-framed records,
+//! `exo_firmware::telemetry`), for `firmware/telemetry.py`.
 
 use exo_firmware::recording::{Recording, Writer};
 use exo_firmware::{Bilateral, Checksum, Outgoing};
@@ -23,11 +25,12 @@ const TICK_US: u32 = 5000;
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (gains_path, out_path, ticks, signed_path) = match &args[..] {
-        [g, o, t] => (g, o, t, None),
-        [g, o, t, s] => (g, o, t, Some(s)),
+    let (gains_path, out_path, ticks, signed_path, telemetry_path) = match &args[..] {
+        [g, o, t] => (g, o, t, None, None),
+        [g, o, t, s] => (g, o, t, Some(s), None),
+        [g, o, t, s, m] => (g, o, t, Some(s), Some(m)),
         _ => {
-            eprintln!("usage: exo-firmware-record GAINS OUT TICKS [SIGNED]");
+            eprintln!("usage: exo-firmware-record GAINS OUT TICKS [SIGNED [TELEMETRY]]");
             return ExitCode::from(2);
         }
     };
@@ -60,7 +63,14 @@ fn main() -> ExitCode {
         eprintln!("error: {out_path}: {e}");
         return ExitCode::from(2);
     }
-    let replayed = replay(&g, &recording);
+    let mut telemetry = Vec::new();
+    let replayed = replay(&g, &recording, &mut telemetry);
+    if let Some(path) = telemetry_path {
+        if let Err(e) = std::fs::write(path, &telemetry) {
+            eprintln!("error: {path}: {e}");
+            return ExitCode::from(2);
+        }
+    }
     if replayed != live {
         eprintln!("error: the replay's checksum {:016x} differs from the live run's {:016x}", replayed.0, live.0);
         return ExitCode::from(1);
@@ -124,8 +134,8 @@ fn sign(artifact: &[u8]) -> Vec<u8> {
     out
 }
 
-/// The replay the QEMU check runs, on the host.
-fn replay(g: &exo_runtime::CheckedGains, bytes: &[u8]) -> Checksum {
+/// The replay the QEMU check runs, on the host; its telemetry stream into `telemetry`.
+fn replay(g: &exo_runtime::CheckedGains, bytes: &[u8], telemetry: &mut Vec<u8>) -> Checksum {
     let rec = Recording::parse(bytes).expect("the recording just written parses");
     let mut runtime = Bilateral::new(g, ControllerKind::Markovian);
     let mut sum = Checksum::default();
@@ -133,6 +143,9 @@ fn replay(g: &exo_runtime::CheckedGains, bytes: &[u8]) -> Checksum {
     for (k, tick) in rec.iter().enumerate() {
         let outputs = runtime.replay(k as u32, rec.tick_us, &tick, &mut out);
         sum.tick(&outputs, &out);
+        for (leg, o) in outputs.iter().enumerate() {
+            telemetry.extend_from_slice(&exo_firmware::telemetry::frame(&exo_firmware::telemetry::record(k as u32, leg as u8, o)));
+        }
     }
     sum
 }
