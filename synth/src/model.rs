@@ -394,6 +394,34 @@ mod tests {
         Physical::table_one(k_h, b_h)
     }
 
+    /// Oracle: the physical variant's rows are the balances they are derived
+    /// from (eqs. 1, 2 and 4 as physics, `physical`'s doc), checked on random
+    /// states and disturbances: `B_h φ̈_h = K_h (φ̇_eq − φ̇_h) + τ̇_i`,
+    /// `(1 + B_a/B_h) τ̇_i = K_a (φ̇_r − φ̇_h) + B_a φ̈_r − (B_a K_h/B_h)(φ̇_eq − φ̇_h)`,
+    /// `J_r φ̈_r = τ_r − τ_i − B_r φ̇_r`.
+    #[test]
+    fn the_physical_rows_are_the_balances_of_human_cuff_and_link() {
+        let p = table_one(175.0, 2.0);
+        let c = continuous(&p, Variant::Physical);
+        let mut seed = 0x2468_ace1_u32;
+        let mut r = move || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f64 / (1u32 << 24) as f64 * 2.0 - 1.0
+        };
+        for _ in 0..50 {
+            let x: Vec<f64> = (0..NC).map(|_| 3.0 * r()).collect();
+            let w = 2.0 * r();
+            let dx: Vec<f64> = (0..NC).map(|i| (0..NC).map(|j| c.f[(i, j)] * x[j]).sum::<f64>() + c.g[(i, 0)] * w).collect();
+            let (dtau_i, ddphi_r, ddphi_h) = (dx[2], dx[3], dx[5]);
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * (1.0 + a.abs().max(b.abs()));
+            assert!(close(p.b_h * ddphi_h, p.k_h * (w - x[5]) + dtau_i), "human balance");
+            let cuff = p.k_a * (x[3] - x[5]) + p.b_a * ddphi_r - p.b_a * p.k_h / p.b_h * (w - x[5]);
+            assert!(close((1.0 + p.b_a / p.b_h) * dtau_i, cuff), "cuff balance");
+            assert!(close(p.j_r * ddphi_r, x[1] - x[2] - p.b_r * x[3]), "link balance");
+            assert!(close(dx[4], x[3]) && close(dx[6], x[5]) && close(dx[1], x[0]), "positions integrate velocities");
+        }
+    }
+
     /// Eq. (6) with the paper's drive τ_m = B_w ω_m: the command enters
     /// τ̈_r = K_s φ̈_w − … as K_s N_r B_w / J_w (Table I: 105 · 150 · 0.00287 / 0.47,
     /// worked by hand: 96.1755 /s²), and nowhere else.

@@ -618,17 +618,8 @@ mod reason_code_tests {
 
     #[test]
     fn every_reason_has_its_own_code() {
-        let sources = [
-            Source::ThighImu,
-            Source::ShankImu,
-            Source::FootImu,
-            Source::ForceTorque,
-            Source::Drive,
-            Source::MotorVelocity,
-            Source::LinkEncoder,
-        ];
         let mut all = heapless::Vec::<Reason, 40>::new();
-        for s in sources {
+        for s in Source::ALL {
             all.extend([Reason::Stale(s), Reason::TimeFromTheFuture(s), Reason::InvalidSample(s)]);
         }
         all.extend([
