@@ -216,11 +216,15 @@ impl Fault {
     }
 }
 
-/// How long a delay burst lasts [s].
+/// How long a delay burst lasts [s]. #12 names the burst's depth (1–3
+/// ticks), not its length: a quarter second is our choice, about a swing
+/// phase (0.2–0.3 s at 2 km/h), so the burst meets the least predictable part of gait.
 pub const DELAY_BURST_S: f64 = 0.25;
-/// How many deadlines a `MissedDeadline` run misses (one a second).
+/// How many deadlines a `MissedDeadline` run misses (one a second, our
+/// choice: each in a different phase of the stride, 1.4 s long).
 pub const MISSED_DEADLINES: usize = 5;
-/// The largest lateness of a jittered tick [s] (uniform in 0 … this: ±2 ms about its mean).
+/// The largest lateness of a jittered tick [s] (uniform in 0 … this: the
+/// ±2 ms of #12 about its mean).
 pub const JITTER_SPAN_S: f64 = 0.004;
 
 /// Applies a fault to what the sensors sent, from `at_us` on.

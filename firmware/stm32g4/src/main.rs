@@ -1,6 +1,12 @@
 //! The exoskeleton controller's firmware for an STM32G474 (NUCLEO-G474RE
 //! pinout): the same runtime as exo-run, on two FDCAN buses, one per leg.
 //!
+//! Sources of the board facts: STM32G474xx datasheet DS12288 (memory sizes,
+//! FDCAN1 on PA11/PA12 and FDCAN2 on PB12/PB13 as AF9, USART2 on PA2/PA3
+//! as AF7), reference manual RM0440 (FDCAN, IWDG on the 32 kHz LSI, flash
+//! pages), NUCLEO-G474RE user manual UM2505 (the 24 MHz crystal X3 on the
+//! HSE, USART2 wired to the ST-LINK virtual COM port).
+//!
 //! - **Boot.** The artifact is read from its own flash partition (the
 //!   `GAINS` region of `memory.x`, written by `exo-synth image`), checked
 //!   by CRC, signature (keys from `EXO_TRUSTED_KEYS` at build time), every
@@ -169,7 +175,8 @@ fn refuse(why: Refusal) -> ! {
 
 const CORE_HZ: u32 = 160_000_000;
 
-/// 160 MHz from the NUCLEO's 24 MHz crystal; FDCAN from PLL Q at 40 MHz,
+/// 160 MHz from the NUCLEO's 24 MHz crystal (UM2505; the G474 runs to
+/// 170 MHz, DS12288) — 24 MHz / 6 × 80 = 320 MHz VCO, R / 2; FDCAN from PLL Q at 40 MHz,
 /// a whole number of time quanta for every bitrate the artifact may name
 /// (`exo_runtime::core::settings::BITRATES`, 10 kbit/s to 1 Mbit/s).
 fn clocks() -> Config {
