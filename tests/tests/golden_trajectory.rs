@@ -10,7 +10,7 @@
 //! measured at the change, RMS (largest) differences of 0.60 (3.9) rad/s
 //! on a motor command of 174 rad/s RMS, 1.5e-5 (1.2e-4) rad on the knee
 //! estimate, 2.1e-3 (1.8e-2) Nm on τ_i of 2.4 Nm RMS. The bounds below are
-//! about 2.5× those: the test fails on a change of behaviour beyond
+//! 2.5–5× those: the test fails on a change of behaviour beyond
 //! rounding (a wrong term of the hanging torque moves τ_i by newton-metres). Regenerate (after a
 //! reviewed change of behaviour) with `EXO_WRITE_GOLDEN=1`.
 
