@@ -61,11 +61,17 @@ impl<'g> Bilateral<'g> {
     /// then both legs tick. What the QEMU check times and the host repeats.
     pub fn replay(&mut self, k: u32, tick_us: u32, tick: &recording::Tick, out: &mut Outgoing) -> [LegOutputs; LEGS] {
         let now_us = k as u64 * tick_us as u64;
-        for f in tick.frames() {
+        self.receive_on_both(now_us, tick.frames());
+        self.tick(now_us, tick.operator, out)
+    }
+
+    /// `frames` received on both legs' buses at `now_us` (the recording's
+    /// one simulated bus, given to each leg).
+    pub fn receive_on_both(&mut self, now_us: u64, frames: impl IntoIterator<Item = RawFrame>) {
+        for f in frames {
             self.receive(0, now_us, &f);
             self.receive(1, now_us, &f);
         }
-        self.tick(now_us, tick.operator, out)
     }
 
     /// One tick of both legs at `now_us`; each leg's frames go to `out` (cleared first).

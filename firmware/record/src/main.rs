@@ -105,10 +105,7 @@ fn record(g: &exo_runtime::CheckedGains, ticks: u32) -> (Vec<u8>, Checksum, u32,
         }
         let operator = Operator { arm, ..Operator::default() };
         writer.tick(operator, &pending);
-        for f in pending.drain(..) {
-            runtime.receive(0, k as u64 * TICK_US as u64, &f);
-            runtime.receive(1, k as u64 * TICK_US as u64, &f);
-        }
+        runtime.receive_on_both(k as u64 * TICK_US as u64, pending.drain(..));
         let outputs = runtime.tick(k as u64 * TICK_US as u64, operator, &mut out);
         sum.tick(&outputs, &out);
         running += (outputs[0].supervisor.state == State::Running) as u32;

@@ -295,23 +295,12 @@ pub struct CheckedGains {
 impl CheckedGains {
     /// Check every rule; on success the gains and their derived constants.
     pub fn new(gains: Gains) -> Result<Self, Violation> {
-        let mut slot = None;
-        Self::check_into(gains, &mut slot)?;
-        slot.ok_or(Violation { field: "gains", rule: "unreachable" })
+        let mut checked = Self { gains, derived: Derived::UNSET };
+        checked.derive()?;
+        Ok(checked)
     }
 
-    /// [`CheckedGains::new`] into `slot`: the rules run and the constants
-    /// are derived where the gains stay (no second copy on the stack).
-    /// `slot` is left empty when a rule is broken.
-    fn check_into(gains: Gains, slot: &mut Option<Self>) -> Result<(), Violation> {
-        let checked = slot.insert(Self { gains, derived: Derived::UNSET });
-        let verdict = checked.derive();
-        if verdict.is_err() {
-            *slot = None;
-        }
-        verdict
-    }
-
+    /// Check every rule of the gains in place and derive their constants.
     fn derive(&mut self) -> Result<(), Violation> {
         let gains = &self.gains;
         gains.validate()?;
@@ -395,15 +384,14 @@ pub fn decode_into<'s>(bytes: &[u8], slot: &'s mut Option<CheckedGains>) -> Resu
 
 /// Parse, check and prove `body` into `slot`; the proof section.
 fn load<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], ArtifactError> {
-    let proof = parse_into(body, slot)?;
-    let verdict = match slot {
-        Some(gains) => super::proof::verify(gains, proof).map_err(ArtifactError::Unproven),
+    let verdict = parse_into(body, slot).and_then(|proof| match slot {
+        Some(gains) => super::proof::verify(gains, proof).map(|()| proof).map_err(ArtifactError::Unproven),
         None => Err(ArtifactError::Malformed),
-    };
+    });
     if verdict.is_err() {
         *slot = None;
     }
-    verdict.map(|()| proof)
+    verdict
 }
 
 /// The parse and the rules, in a frame of their own that has returned
@@ -420,11 +408,7 @@ fn parse_into<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b
     let mut de = postcard::Deserializer::from_bytes(body);
     let parsed = Gains::deserialize_in_place(&mut de, &mut checked.gains).map_err(|_| ArtifactError::Malformed);
     let proof = parsed.and_then(|()| de.finalize().map_err(|_| ArtifactError::Malformed));
-    let verdict = proof.and_then(|p| checked.derive().map(|()| p).map_err(ArtifactError::from));
-    if verdict.is_err() {
-        *slot = None;
-    }
-    verdict
+    proof.and_then(|p| checked.derive().map(|()| p).map_err(ArtifactError::from))
 }
 
 /// The provenance digest stored in a (checksum-valid) artifact's header.
