@@ -129,17 +129,8 @@ fn vqf_deg(trial: &str) -> f64 {
     }
 }
 
-/// The bar as a multiple of VQF: 1.2 on every trial but one. Tapping (24, a
-/// TUNING trial) stays at 1.26× for every setting of the sweep whose other
-/// trials meet 1.2× (the impacts reach the accelerometer's average): a known
-/// miss of the bar, held at 1.3× so it cannot get worse unseen.
-fn bar(trial: &str) -> f64 {
-    if trial.starts_with("24_") {
-        1.3
-    } else {
-        1.2
-    }
-}
+/// The bar as a multiple of VQF, on every trial (#17).
+const BAR: f64 = 1.2;
 
 /// Each trial's RMSE and its ratio to VQF, printed; the trials above the bar.
 fn score(set: &str, trials: &[&str], cfg: &EstimatorConfig, dir: &Path) -> Vec<String> {
@@ -151,7 +142,7 @@ fn score(set: &str, trials: &[&str], cfg: &EstimatorConfig, dir: &Path) -> Vec<S
         let (e, gyro, reference) = (rmse(cfg, &path), rmse(&gyro_only, &path), vqf_deg(trial));
         println!("{set} {trial}: inclination RMSE {e:.2}° = {:.2}× VQF's {reference}° (gyro only {gyro:.2}°)", e / reference);
         ratios.push(e / reference);
-        if e > bar(trial) * reference || e >= gyro {
+        if e > BAR * reference || e >= gyro {
             above.push(format!("{trial} {e:.2}° ({:.2}× VQF, gyro only {gyro:.2}°)", e / reference));
         }
     }

@@ -195,6 +195,23 @@ const REST_HOLD_S: f32 = 0.5;
 const REST_FILTER_HZ: f32 = 10.0;
 const BIAS_TIME_CONSTANT_S: f32 = 2.0;
 
+/// A specific force this far from 1 g [m/s²] (6 g) is an impact, not a
+/// motion of a limb: a tap on the housing, a strut striking a stop. Such a
+/// sample says nothing about where gravity is, and one of them moves the
+/// earth-frame average of a 3 s time constant by up to 0.5° (BROAD trial
+/// 24, tapping, reaches 15.8 g on one axis); it is left out of the
+/// correction and of the average (the gyro still predicts). Translations
+/// of the hand in BROAD's TUNING trials stay below 3.4 g, and walking's
+/// shank and foot stay far below 6 g; a lower level (4 g) would cut the
+/// peaks of fast translations off the average, which then no longer
+/// cancels.
+const IMPACT_M_S2: f32 = 6.0 * 9.81;
+
+/// Whether an accelerometer reading is an impact ([`IMPACT_M_S2`]).
+fn is_impact(acc: &[f32; 3]) -> bool {
+    (norm3(acc) - 9.81).abs() > IMPACT_M_S2
+}
+
 impl Default for ImuFilter {
     fn default() -> Self {
         Self::new()
@@ -283,6 +300,11 @@ impl ImuFilter {
         }
         // Measurement quaternion: one adaptive gradient step toward gravity.
         let a_sensor = self.acc_lp.apply(acc, cfg.lowpass_hz, dt);
+        if is_impact(&a_sensor) {
+            self.q = predicted;
+            self.p = p_pred;
+            return self.q;
+        }
         let a_raw = if cfg.earth_acc_lowpass_hz > 0.0 {
             // Averaged in the earth frame, linear accelerations cancel and
             // gravity stays; rotated back, it is the sensor's "up" to align.
@@ -594,6 +616,26 @@ mod tests {
         let sensor = EstimatorConfig { earth_acc_lowpass_hz: 0.0, ..earth };
         let (with, without) = (shaken(&earth), shaken(&sensor));
         assert!(with < 0.3 * without && with < 0.5, "tilt {with:.3}° with the earth-frame average, {without:.3}° without");
+    }
+
+    #[test]
+    fn impacts_leave_the_attitude_alone() {
+        // A level IMU at rest, tapped sideways once a second (one sample of
+        // 10 g along x, as on BROAD's tapping trial): without the impact
+        // rejection each tap shifts the earth-frame average by ≈ 0.3 m/s²,
+        // and the taps add up to a 7.7° tilt within 30 s.
+        let c = cfg();
+        let mut f = ImuFilter::new();
+        f.update(&c, &[0.0; 3], &[0.0, 0.0, 9.81], 0.01);
+        let mut worst = 0.0f32;
+        for k in 0..3000 {
+            let acc = if k % 100 == 50 { [98.1, 0.0, 9.81] } else { [0.0, 0.0, 9.81] };
+            f.update(&c, &[0.0; 3], &acc, 0.01);
+            worst = worst.max(tilt_deg(&f.attitude()));
+        }
+        assert!(worst < 1e-3, "tilt {worst:.4}° from impacts");
+        // A specific force just below the level is a measurement.
+        assert!(!is_impact(&[0.0, 0.0, 9.81 + 0.99 * IMPACT_M_S2]) && is_impact(&[0.0, 0.0, 9.81 + 1.01 * IMPACT_M_S2]));
     }
 
     #[test]
