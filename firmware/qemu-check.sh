@@ -20,7 +20,7 @@ rustup target list --installed | grep -qx thumbv7em-none-eabihf || rustup target
 # as MISSED and do not fail the check, every other one does; one that comes
 # within its budget says so, to be taken off the list.
 MAX_INSTRUCTIONS=12000 MAX_FLASH=65536 MAX_RAM=8192 MAX_STACK=4096
-KNOWN_OVER="flash stack"
+KNOWN_OVER="flash"
 TICKS=4400 # 10 s of estimator settling, the operator's arm, then 12 s of walking
 
 mkdir -p target/check

@@ -5,7 +5,9 @@
 //! command delay and one tick more, ranked by supervisor stops at either
 //! delay, then mean τ_i RMS at the actuator's. Tuning data: the
 //! experiments' seeds 1–8 (Monte Carlo figures over seeds 1–20 overlap them).
-//! `cargo run --release -p exo-sim --example outer_search -- gains/paper-physical.gains`
+//! `cargo run --release -p exo-sim --example outer_search -- gains/paper-physical.gains [SECONDS]`
+//! (SECONDS per run, 30 by default; a drift that stops a run after 40 s
+//! needs 60).
 
 use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::settings::DerivativeGain;
@@ -18,8 +20,16 @@ type Scored = (u32, f64, f64, (f32, f32, f32, f32));
 
 fn main() {
     let Some(path) = std::env::args().nth(1) else {
-        eprintln!("usage: outer_search ARTIFACT");
+        eprintln!("usage: outer_search ARTIFACT [SECONDS]");
         std::process::exit(2);
+    };
+    let seconds: f64 = match std::env::args().nth(2).map(|s| s.parse()) {
+        None => 30.0,
+        Some(Ok(s)) if s > 3.0 => s,
+        Some(_) => {
+            eprintln!("SECONDS must be a number of seconds above the 3 s warm-up");
+            std::process::exit(2);
+        }
     };
     let world = match std::fs::read(&path).map_err(|e| e.to_string()).and_then(|b| exo_runtime::decode(&b).map_err(|e| e.to_string())) {
         Ok(g) => g,
@@ -54,7 +64,7 @@ fn main() {
                             let delay = world.actuator.command_delay_ticks;
                             for seed in 1..=8 {
                                 for (extra, acc) in [(0, &mut rms), (1, &mut rms_late)] {
-                                    let setup = Setup { delay_ticks: Some(delay + extra), ..Setup::new(Experiment::Gait, 30.0, seed) };
+                                    let setup = Setup { delay_ticks: Some(delay + extra), ..Setup::new(Experiment::Gait, seconds, seed) };
                                     let r = run(world, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
                                     stops += r.stop.is_some() as u32;
                                     *acc += r.metrics.tau_i.rms() / 8.0;

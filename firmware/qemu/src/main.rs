@@ -7,8 +7,9 @@
 //! Instructions are counted with SysTick on the core clock, calibrated
 //! against a loop of known length (2 instructions per iteration), so the
 //! figure does not depend on the clock QEMU gives the board. Stack: the
-//! stack is painted before the run and the deepest overwritten word found
-//! after. Flash and RAM: from the linker's symbols, without the embedded
+//! stack is painted before each stage (decode, the legs' construction, the
+//! replay) and the deepest overwritten word found after it, counted from
+//! the stack's top; the result is the deepest stage. Flash and RAM: from the linker's symbols, without the embedded
 //! recording and artifact.
 #![no_std]
 #![no_main]
@@ -130,6 +131,9 @@ fn main() -> ! {
     let instructions = |counts: u64| counts * per_count / 1000;
 
     let (gains, decode_counts) = timed(load);
+    // The peak of each stage, the stack painted again before the next.
+    let stack_decode = stack_used();
+    paint_stack();
     let rec = match Recording::parse(INPUTS) {
         Ok(r) => r,
         Err(e) => {
@@ -138,6 +142,8 @@ fn main() -> ! {
         }
     };
     let runtime = legs(gains);
+    let stack_legs = stack_used();
+    paint_stack();
     let out = cortex_m::singleton!(: Outgoing = Outgoing::new()).unwrap();
     let mut sum = Checksum::default();
     let (mut running, mut running_counts, mut max_counts, mut all_counts) = (0u64, 0u64, 0u32, 0u64);
@@ -151,21 +157,25 @@ fn main() -> ! {
             max_counts = max_counts.max(counts);
         }
     }
-    let stack = stack_used();
+    let stack_tick = stack_used();
+    let stack = stack_decode.max(stack_legs).max(stack_tick);
     let addr = |s: *const u8| s as usize;
     let (sidata, sdata, edata, ebss) = (addr(addr_of!(__sidata)), addr(addr_of!(__sdata)), addr(addr_of!(__edata)), addr(addr_of!(__ebss)));
     let flash = sidata + (edata - sdata) - INPUTS.len() - GAINS.len();
     let ram = ebss - sdata;
     let checksum = sum.0;
     hprintln!(
-        "firmware: {} ticks ({} with both legs running); decode {} instructions; per two-leg tick: mean {} running, max {} running, mean {} overall ({} instructions per SysTick count)",
+        "firmware: {} ticks ({} with both legs running); decode {} instructions; per two-leg tick: mean {} running, max {} running, mean {} overall ({} instructions per SysTick count); stack: decode {}, legs' construction {}, replay {}",
         rec.ticks,
         running,
         instructions(decode_counts as u64),
         instructions(running_counts / running.max(1)),
         instructions(max_counts as u64),
         instructions(all_counts / rec.ticks.max(1) as u64),
-        per_count / 1000
+        per_count / 1000,
+        stack_decode,
+        stack_legs,
+        stack_tick
     );
     hprintln!(
         "firmware: result flash={} ram={} stack={} instructions_per_tick={} checksum={:016x} host_checksum={}",

@@ -185,9 +185,11 @@ pub fn open(bytes: &[u8]) -> Result<Opened<'_>, ArtifactError> {
         let block = &bytes[end + TRAILER_LEN..];
         let mut key = [0u8; 32];
         key.copy_from_slice(&block[..32]);
-        let pk = ed25519_compact::PublicKey::from_slice(&key).map_err(|_| ArtifactError::BadSignature)?;
-        let sig = ed25519_compact::Signature::from_slice(&block[32..]).map_err(|_| ArtifactError::BadSignature)?;
-        pk.verify(signed_part, &sig).map_err(|_| ArtifactError::BadSignature)?;
+        let mut signature = [0u8; 64];
+        signature.copy_from_slice(&block[32..]);
+        if !ed25519_verifies(&key, signed_part, &signature) {
+            return Err(ArtifactError::BadSignature);
+        }
         Origin::SignedBy(key)
     } else {
         Origin::Unsigned
@@ -195,6 +197,41 @@ pub fn open(bytes: &[u8]) -> Result<Opened<'_>, ArtifactError> {
     let mut digest = [0u8; 32];
     digest.copy_from_slice(&bytes[16..48]);
     Ok(Opened { body: &bytes[HEADER_LEN..end], digest, origin })
+}
+
+/// Whether `signature` is `key`'s Ed25519 signature of `message` (RFC 8032,
+/// cofactorless check `[S]B = R + [k]A`), with `S` canonical (`S < L`, as
+/// RFC 8032 §5.1.7 requires, so a signature has one encoding) and `A` a
+/// point of the curve. The verifier is `salty` (written for Cortex-M: its
+/// verify needs 1.3 KB of stack, ed25519-compact's 5.9 KB, #16); the host
+/// signs with ed25519-compact, so every signed-artifact test checks one
+/// implementation against the other.
+pub fn ed25519_verifies(key: &[u8; 32], message: &[u8], signature: &[u8; 64]) -> bool {
+    let mut s = [0u8; 32];
+    s.copy_from_slice(&signature[32..]);
+    if !below_group_order(&s) {
+        return false;
+    }
+    let Ok(public) = salty::PublicKey::try_from(key) else { return false };
+    public.verify(message, &salty::Signature::from(signature)).is_ok()
+}
+
+/// The order of the base point, `L = 2²⁵² + 27742317777372353535851937790883648493`
+/// (RFC 8032 §5.1), little-endian.
+const GROUP_ORDER: [u8; 32] = [
+    0xed, 0xd3, 0xf5, 0x5c, 0x1a, 0x63, 0x12, 0x58, 0xd6, 0x9c, 0xf7, 0xa2, 0xde, 0xf9, 0xde, 0x14, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+    0, 0, 0x10,
+];
+
+/// `s < L` for a little-endian `s`: a comparison from the top byte down
+/// (salty's own `is_canonical` reduces the scalar, 5 KB of flash, #16).
+fn below_group_order(s: &[u8; 32]) -> bool {
+    for i in (0..32).rev() {
+        if s[i] != GROUP_ORDER[i] {
+            return s[i] < GROUP_ORDER[i];
+        }
+    }
+    false
 }
 
 /// Append the signature block to an unsigned artifact `bytes[..len]` in
@@ -246,4 +283,81 @@ pub fn seal(digest: &[u8; 32], out: &mut [u8], write_body: impl FnOnce(&mut [u8]
     let crc = CRC32C.checksum(&out[..end]);
     out[end..end + TRAILER_LEN].copy_from_slice(&crc.to_le_bytes());
     Ok(total)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hex<const N: usize>(s: &str) -> [u8; N] {
+        core::array::from_fn(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).unwrap())
+    }
+
+    /// RFC 8032 §7.1, TEST 1 (empty message) and TEST 2 (one byte 0x72).
+    fn rfc8032() -> [([u8; 32], &'static [u8], [u8; 64]); 2] {
+        [
+            (
+                hex("d75a980182b10ab7d54bfed3c964073a0ee172f3daa62325af021a68f707511a"),
+                b"",
+                hex("e5564300c360ac729086e2cc806e828a84877f1eb8e5d974d873e065224901555fb8821590a33bacc61e39701cf9b46bd25bf5f0595bbe24655141438e7a100b"),
+            ),
+            (
+                hex("3d4017c3e843895a92b70aa74d1b7ebc9c982ccf2ec4968cc0cd55f12af4660c"),
+                &[0x72],
+                hex("92a009a9f0d4cab8720e820b5f642540a2b27b5416503f8fb3762223ebdb69da085ac1e43e15996e458f3613d0f11d8c387b2eaeb4302aeeb00d291612bb0c00"),
+            ),
+        ]
+    }
+
+    #[test]
+    fn the_rfc_8032_vectors_verify_and_their_alterations_do_not() {
+        for (key, message, signature) in rfc8032() {
+            assert!(ed25519_verifies(&key, message, &signature));
+            for byte in [0, 31, 32, 63] {
+                let mut s = signature;
+                s[byte] ^= 0x01;
+                assert!(!ed25519_verifies(&key, message, &s), "signature byte {byte} changed");
+            }
+            let mut k = key;
+            k[0] ^= 0x01;
+            assert!(!ed25519_verifies(&k, message, &signature), "another key");
+            assert!(!ed25519_verifies(&key, b"another message", &signature));
+        }
+    }
+
+    #[test]
+    fn a_non_canonical_s_is_refused() {
+        // S + L encodes the same scalar mod L: the equation holds, the encoding is not canonical.
+        let (key, message, signature) = rfc8032()[0];
+        let mut s = signature;
+        let mut carry = 0u16;
+        for i in 0..32 {
+            let v = s[32 + i] as u16 + GROUP_ORDER[i] as u16 + carry;
+            s[32 + i] = v as u8;
+            carry = v >> 8;
+        }
+        assert_eq!(carry, 0);
+        assert!(!ed25519_verifies(&key, message, &s));
+        // The comparison at its edges: L − 1 is below L, L and 2²⁵⁵ are not, 0 is.
+        let mut below = GROUP_ORDER;
+        below[0] -= 1;
+        assert!(below_group_order(&below) && below_group_order(&[0; 32]));
+        let mut top = [0u8; 32];
+        top[31] = 0x80;
+        assert!(!below_group_order(&GROUP_ORDER) && !below_group_order(&top));
+        // Salty's own reduction agrees on every case here.
+        for s in [below, [0; 32], GROUP_ORDER, top] {
+            assert_eq!(below_group_order(&s), salty::Scalar::from(&s).is_canonical(), "{s:?}");
+        }
+    }
+
+    #[test]
+    fn a_key_off_the_curve_is_refused() {
+        // y = 2 has no x on edwards25519 (x² = (y² − 1)/(d y² + 1) is not a square).
+        let mut key = [0u8; 32];
+        key[0] = 2;
+        let (_, message, signature) = rfc8032()[0];
+        assert!(salty::PublicKey::try_from(&key).is_err(), "y = 2 decompresses");
+        assert!(!ed25519_verifies(&key, message, &signature));
+    }
 }

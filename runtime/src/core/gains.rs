@@ -301,6 +301,7 @@ impl CheckedGains {
     }
 
     /// Check every rule of the gains in place and derive their constants.
+    #[inline(never)]
     fn derive(&mut self) -> Result<(), Violation> {
         let gains = &self.gains;
         gains.validate()?;
@@ -394,21 +395,32 @@ fn load<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8],
     verdict
 }
 
-/// The parse and the rules, in a frame of their own that has returned
-/// before the proof runs.
+/// The parse and the rules, each in a frame of its own (the slot's
+/// placeholder, the parse, the rules and derived constants), so that the
+/// loader's stack is the deepest of them, not their sum (#16); all have
+/// returned before the proof runs.
 ///
 /// The gains are parsed in place (serde's `deserialize_in_place`, field by
 /// field into the slot): the parse holds no second `Gains` on the stack.
-#[inline(never)]
 fn parse_into<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], ArtifactError> {
-    let checked = match slot {
-        Some(c) => c,
-        None => slot.insert(CheckedGains { gains: Gains::default(), derived: Derived::UNSET }),
-    };
+    let checked = placeholder(slot);
+    let proof = deserialize_in_place(body, &mut checked.gains)?;
+    checked.derive().map_err(ArtifactError::from)?;
+    Ok(proof)
+}
+
+/// The slot, holding placeholder gains if it was empty.
+#[inline(never)]
+fn placeholder(slot: &mut Option<CheckedGains>) -> &mut CheckedGains {
+    slot.get_or_insert_with(|| CheckedGains { gains: Gains::default(), derived: Derived::UNSET })
+}
+
+/// Postcard's gains over `gains`, field by field; the bytes after them (the proof section).
+#[inline(never)]
+fn deserialize_in_place<'b>(body: &'b [u8], gains: &mut Gains) -> Result<&'b [u8], ArtifactError> {
     let mut de = postcard::Deserializer::from_bytes(body);
-    let parsed = Gains::deserialize_in_place(&mut de, &mut checked.gains).map_err(|_| ArtifactError::Malformed);
-    let proof = parsed.and_then(|()| de.finalize().map_err(|_| ArtifactError::Malformed));
-    proof.and_then(|p| checked.derive().map(|()| p).map_err(ArtifactError::from))
+    Gains::deserialize_in_place(&mut de, gains).map_err(|_| ArtifactError::Malformed)?;
+    de.finalize().map_err(|_| ArtifactError::Malformed)
 }
 
 /// The provenance digest stored in a (checksum-valid) artifact's header.

@@ -166,23 +166,20 @@ pub fn verify(gains: &Gains, section: &[u8]) -> Result<(), ProofError> {
 }
 
 /// Whether mode `a`'s certificate holds: `P̂_a ≻ 0` (else the error), and
-/// `P̂_a − Σ_b p_ab Âᵀ P̂_b Â ≻ 0` (= `P̂_a − Âᵀ Ψ_a Â`). Its own frame,
-/// about 2 KB: one closed loop Â and one matrix in f64; the records are
-/// read where they lie (a microcontroller's stack, #16).
+/// `P̂_a − Σ_b p_ab Âᵀ P̂_b Â ≻ 0` (= `P̂_a − Âᵀ Ψ_a Â`). Its own frame, one
+/// f64 matrix (1.2 KB): the closed loop `Â = F̂ + Ĝ K̂` is formed entry by
+/// entry where it is used and the records are read where they lie (a
+/// microcontroller's stack, #16; the same f64 operations as with Â stored).
 #[inline(never)]
 fn mode_decreases(gains: &Gains, records: &[u8], a: usize, n: usize, k_hat: &[f64; STATE_DIM]) -> Result<bool, ProofError> {
     let this = ModeView::at(records, a)?;
-    let mut m = unpack(this.p, n);
+    let mut m: Square = [0.0; SQUARE];
+    unpack(this.p, n, &mut m);
     if !positive_definite(&mut m, n) {
         return Err(ProofError::Fails { mode: a, inequality: "P̂ ≻ 0" });
     }
-    let mut a_cl: Square = [0.0; SQUARE];
-    for r in 0..n {
-        for c in 0..n {
-            a_cl[r * n + c] = this.f.get(r * n + c) as f64 + this.g.get(r) as f64 * k_hat[c];
-        }
-    }
-    let mut m = unpack(this.p, n);
+    let a_cl = |r: usize, c: usize| this.f.get(r * n + c) as f64 + this.g.get(r) as f64 * k_hat[c];
+    unpack(this.p, n, &mut m);
     for b in 0..gains.modes.len() {
         let w = gains.chain.get(a).and_then(|row| row.get(b)).copied().unwrap_or(0.0) as f64;
         if w == 0.0 {
@@ -197,10 +194,10 @@ fn mode_decreases(gains: &Gains, records: &[u8], a: usize, n: usize, k_hat: &[f6
             // u = P̂_b Â e_c, then column c of Âᵀ P̂_b Â.
             let mut u = [0f64; STATE_DIM];
             for (i, ui) in u.iter_mut().enumerate().take(n) {
-                *ui = (0..n).map(|j| p(i, j) * a_cl[j * n + c]).sum();
+                *ui = (0..n).map(|j| p(i, j) * a_cl(j, c)).sum();
             }
             for r in 0..n {
-                let s: f64 = (0..n).map(|i| a_cl[i * n + r] * u[i]).sum();
+                let s: f64 = (0..n).map(|i| a_cl(i, r) * u[i]).sum();
                 m[r * n + c] -= w * s;
             }
         }
@@ -305,9 +302,8 @@ fn kept_states(mask: u16) -> [usize; STATE_DIM] {
     out
 }
 
-/// The `index`-th mode record (the shapes were checked before).
-fn unpack(triangle: Floats, n: usize) -> Square {
-    let mut m: Square = [0.0; SQUARE];
+/// The upper triangle (row by row) as the full symmetric `n × n` matrix in `m`.
+fn unpack(triangle: Floats, n: usize, m: &mut Square) {
     let mut i = 0;
     for r in 0..n {
         for c in r..n {
@@ -317,7 +313,6 @@ fn unpack(triangle: Floats, n: usize) -> Square {
             i += 1;
         }
     }
-    m
 }
 
 /// `M − δ I ≻ 0` by Cholesky: every pivot of `M − δ I` positive. `m` is
@@ -426,7 +421,8 @@ mod tests {
     fn a_triangle_unpacks_symmetric() {
         let bytes = floats(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
         let mut r = &bytes[..];
-        let m = unpack(Floats::read(&mut r, TRIANGLE).unwrap(), 3);
+        let mut m: Square = [0.0; SQUARE];
+        unpack(Floats::read(&mut r, TRIANGLE).unwrap(), 3, &mut m);
         assert_eq!(&m[..9], &[1.0, 2.0, 3.0, 2.0, 4.0, 5.0, 3.0, 5.0, 6.0]);
         assert_eq!(kept_states(0b1000_1010_1111)[..7], [0, 1, 2, 3, 5, 7, 11]);
     }

@@ -37,7 +37,7 @@ pub fn parse_public_key(text: &str) -> Result<[u8; 32], String> {
     }
     let key = words.next().ok_or("the key (64 hex digits) is missing after the tag")?;
     let bytes = parse_hex32(key).ok_or("the key must be 64 hex digits")?;
-    ed25519_compact::PublicKey::from_slice(&bytes).map_err(|_| String::from("the key is not an Ed25519 public key"))?;
+    salty::PublicKey::try_from(&bytes).map_err(|_| String::from("the key is not an Ed25519 public key"))?;
     Ok(bytes)
 }
 
@@ -52,9 +52,14 @@ mod tests {
 
     #[test]
     fn a_written_key_reads_back_and_damage_is_named() {
-        let key = [7u8; 32];
+        // RFC 8032 §7.1 TEST 1's public key.
+        let key = parse_hex32("d75a980182b10ab7d54bfed3c964073a0ee172f3daa62325af021a68f707511a").unwrap();
         let text = public_key_file(&key, "lab signing key");
         assert_eq!(parse_public_key(&text), Ok(key));
+        // 32 bytes that are no point of the curve (y = 2).
+        let mut off = [0u8; 32];
+        off[0] = 2;
+        assert!(parse_public_key(&public_key_file(&off, "")).unwrap_err().contains("not an Ed25519 public key"));
         assert!(parse_public_key("ssh-ed25519 AAAA").unwrap_err().contains("first word"));
         assert!(parse_public_key(&format!("{PUBLIC_KEY_TAG} abcd")).unwrap_err().contains("64 hex"));
         assert!(parse_public_key(PUBLIC_KEY_TAG).unwrap_err().contains("missing"));
