@@ -13,6 +13,11 @@
 //! 2.5–5× those: the test fails on a change of behaviour beyond
 //! rounding (a wrong term of the hanging torque moves τ_i by newton-metres). Regenerate (after a
 //! reviewed change of behaviour) with `EXO_WRITE_GOLDEN=1`.
+//!
+//! The artifact is the one of that run, kept beside the golden file
+//! (`data/golden-trajectory-paper-physical.gains`: gains/paper-physical.gains
+//! as built from f15bc32 to ca026bc): a new setting of the subject file is not a change
+//! of the runtime's arithmetic, and must not rewrite the golden run.
 
 use exo_runtime::core::control::ControllerKind;
 use exo_sim::experiment::{run, Actuation};
@@ -21,10 +26,11 @@ use std::fmt::Write;
 use std::path::Path;
 
 const GOLDEN: &str = "data/golden-trajectory-paper-physical.csv";
+const ARTIFACT: &str = "data/golden-trajectory-paper-physical.gains";
 
 /// (t, command, knee estimate, true τ_i) of every 10th tick.
 fn trajectory() -> Vec<[f64; 4]> {
-    let bytes = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.gains")).unwrap();
+    let bytes = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join(ARTIFACT)).unwrap();
     let g = exo_runtime::decode(&bytes).unwrap();
     let mut setup = Setup::new(Experiment::Gait, 20.0, 1);
     setup.record = true;
