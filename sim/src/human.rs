@@ -1,33 +1,9 @@
 //! Human motion: the normative knee, hip and ankle curves of walking at the
 //! declared speed class ([`exo_runtime::core::normative`], Schwartz 2008),
-//! the true gait sub-phase of every instant of the cycle, and the wearer's
-//! intent that makes the knee follow the curve.
+//! and the wearer's intent that makes the knee follow the curve.
 
 use crate::plant::Physics;
-use exo_runtime::core::normative::{CycleEvents, SpeedClass};
-
-/// The true gait sub-phase (index of the paper's modes LR, MSt, TSt, ISW,
-/// TSW) at cycle fraction `x`, with Perry's boundaries at the class's
-/// events: loading response until the opposite foot leaves the ground,
-/// mid-stance until the middle of single support, terminal stance (with
-/// pre-swing, as the paper folds it) until foot off, initial swing for the
-/// first third of swing, terminal swing after.
-pub fn true_phase(x: f64, e: &CycleEvents) -> usize {
-    let x = x.rem_euclid(1.0);
-    let mid_single_support = 0.5 * (e.opposite_foot_off + e.opposite_foot_contact);
-    let initial_swing_end = e.foot_off + (1.0 - e.foot_off) / 3.0;
-    if x < e.opposite_foot_off {
-        0
-    } else if x < mid_single_support {
-        1
-    } else if x < e.foot_off {
-        2
-    } else if x < initial_swing_end {
-        3
-    } else {
-        4
-    }
-}
+use exo_runtime::core::normative::SpeedClass;
 
 /// The equilibrium angle that makes a human of the given impedance move
 /// along `phi(t)` when unloaded (τ_i = 0): eq. (2) with the shank's inertia,
@@ -102,13 +78,13 @@ mod tests {
         let mut last = 0;
         let mut seen = [false; 5];
         for k in 0..1000 {
-            let p = true_phase(k as f64 / 1000.0, &e);
+            let p = e.phase(k as f64 / 1000.0);
             assert!(p == last || p == last + 1, "phase went {last} → {p}");
             last = p;
             seen[p] = true;
         }
         assert!(seen.iter().all(|&s| s));
-        assert_eq!(true_phase(1.0, &e), 0, "the cycle wraps to LR");
+        assert_eq!(e.phase(1.0), 0, "the cycle wraps to LR");
     }
 
     #[test]

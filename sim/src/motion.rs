@@ -78,7 +78,7 @@ impl Gait {
             knee: c.knee().at(x, p),
             hip: c.hip().at(x, p),
             ankle: [ankle[0], ankle[1]],
-            mode: human::true_phase(x, &c.events()),
+            mode: c.events().phase(x),
             pelvis_yaw_rate: yaw_rate,
             hip_adduction: {
                 let w = 2.0 * std::f64::consts::PI;

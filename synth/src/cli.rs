@@ -323,6 +323,7 @@ fn design_values(d: &design::Design) -> serde_json::Value {
         "iterations": d.solution.iterations,
         "recursion_floor": d.solution.floor,
         "synthesised_states": d.analysis.split.kept.iter().map(|&j| crate::model::STATE_NAMES[j]).collect::<Vec<_>>(),
+        "limits": d.limits,
     })
 }
 

@@ -110,6 +110,8 @@ pub struct Design {
     pub timings: Timings,
     /// The declared gait against the actuator.
     pub feasibility: crate::feasibility::Feasibility,
+    /// The declared gait against the drive's limits with the shipped gains.
+    pub limits: crate::envelope::Envelope,
 }
 
 /// Why a design was refused.
@@ -612,6 +614,14 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
         None => robust_proof(&syn, &k_red_f32, &scale, "robust S-procedure LMI (f32 gains)")?,
     };
     let vertices = check_vertices(&syn, &k_red_f32, &robust_f32, &scale)?;
+    let limits = crate::envelope::nominal(&syn, &closed_f32, &k_red_f32);
+    if !limits.exceeded().is_empty() && !feasibility.simulation_only {
+        return Err(DesignError::Proof {
+            proof: "limit check (the declared gait with the shipped gains)",
+            mode: None,
+            detail: format!("{} (set actuator.simulation_only = true to build it for the simulator only)", limits.explain()),
+        });
+    }
     let gamma = match &unc_f32 {
         Some(u) => lmi::certified_scale(&robust_f32, &closed_f32, &syn.chain, u, &scale),
         None => f64::INFINITY,
@@ -641,6 +651,7 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
         timings,
         analysis,
         feasibility,
+        limits,
     };
     // The loader's proof, by the loader's code, on what will be shipped.
     let shipped =

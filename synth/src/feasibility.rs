@@ -74,6 +74,21 @@ pub struct Feasibility {
     pub shortfalls: Vec<Shortfall>,
 }
 
+/// The declared gait at cycle fraction `x`: the knee's angle, rate and
+/// acceleration, and the link torque that moves the link with it (eq. 4
+/// with gravity and the thigh's rotation, τ_i = 0).
+pub fn gait_at(s: &Subject, x: f64) -> ([f64; 3], f64) {
+    let r = &s.robot;
+    let class = s.gait_demand.speed_class;
+    let period = s.gait_demand.stride_s as f64;
+    let thigh_length = Segments::winter(s.wearer.mass_kg as f64, s.wearer.height_m as f64).thigh_length_m;
+    let knee = class.knee().at(x, period);
+    // Thigh angle from the downward vertical, positive backward: −hip flexion.
+    let hip = class.hip().at(x, period);
+    let thigh = [-hip[0], -hip[1], -hip[2]];
+    (knee, r.j_r * knee[2] + r.b_r * knee[1] - hanging_torque(r.m_r, r.d_r, r.j_r, thigh_length, thigh, knee[0]))
+}
+
 /// The inverse dynamics of one stride: per point (τ_r, ω_w, ω_m, τ_m, I, V, P_mech).
 fn stride(s: &Subject) -> Vec<[f64; 7]> {
     let r = &s.robot;
@@ -81,21 +96,10 @@ fn stride(s: &Subject) -> Vec<[f64; 7]> {
     let (kt, res) = (a.torque_constant_nm_a as f64, a.terminal_resistance_ohm as f64);
     let friction = kt * a.no_load_current_a as f64;
     let (eta_f, eta_b) = (a.gear_efficiency_forward as f64, a.gear_efficiency_backward as f64);
-    let class = s.gait_demand.speed_class;
     let period = s.gait_demand.stride_s as f64;
-    let thigh_length = Segments::winter(s.wearer.mass_kg as f64, s.wearer.height_m as f64).thigh_length_m;
     let dt = period / POINTS as f64;
-    let knee_at = |k: usize| class.knee().at(k as f64 / POINTS as f64, period);
-    let tau_r: Vec<f64> = (0..POINTS)
-        .map(|k| {
-            let x = k as f64 / POINTS as f64;
-            let [phi, dphi, ddphi] = knee_at(k);
-            // Thigh angle from the downward vertical, positive backward: −hip flexion.
-            let hip = class.hip().at(x, period);
-            let thigh = [-hip[0], -hip[1], -hip[2]];
-            r.j_r * ddphi + r.b_r * dphi - hanging_torque(r.m_r, r.d_r, r.j_r, thigh_length, thigh, phi)
-        })
-        .collect();
+    let knee_at = |k: usize| s.gait_demand.speed_class.knee().at(k as f64 / POINTS as f64, period);
+    let tau_r: Vec<f64> = (0..POINTS).map(|k| gait_at(s, k as f64 / POINTS as f64).1).collect();
     let at = |k: isize| tau_r[k.rem_euclid(POINTS as isize) as usize];
     (0..POINTS)
         .map(|k| {

@@ -19,6 +19,7 @@ pub mod carried;
 pub mod cli;
 pub mod dense;
 pub mod design;
+pub mod envelope;
 pub mod feasibility;
 pub mod image;
 pub mod lmi;

@@ -88,6 +88,7 @@ pub fn structure_report(s: &Subject, a: &Analysis, verbose: bool) -> String {
 pub fn proof_report(d: &Design, verbose: bool) -> String {
     let s = &d.subject;
     let mut out = d.feasibility.table();
+    out.push_str(&d.limits.table());
     out.push_str(&structure_report(s, &d.analysis, verbose));
     let w = &mut out;
     if !d.mu_table.is_empty() {

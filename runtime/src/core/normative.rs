@@ -74,6 +74,31 @@ pub struct CycleEvents {
     pub foot_off: f64,
 }
 
+impl CycleEvents {
+    /// The gait sub-phase (index of the paper's modes LR, MSt, TSt, ISW, TSW)
+    /// at cycle fraction `x`, with Perry's boundaries at these events:
+    /// loading response until the opposite foot leaves the ground, mid-stance
+    /// until the middle of single support, terminal stance (with pre-swing,
+    /// as the paper folds it) until foot off, initial swing for the first
+    /// third of swing, terminal swing after.
+    pub fn phase(&self, x: f64) -> usize {
+        let x = x - libm::floor(x);
+        let mid_single_support = 0.5 * (self.opposite_foot_off + self.opposite_foot_contact);
+        let initial_swing_end = self.foot_off + (1.0 - self.foot_off) / 3.0;
+        if x < self.opposite_foot_off {
+            0
+        } else if x < mid_single_support {
+            1
+        } else if x < self.foot_off {
+            2
+        } else if x < initial_swing_end {
+            3
+        } else {
+            4
+        }
+    }
+}
+
 /// The speed class of a declared gait.
 #[derive(Default, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]

@@ -1,0 +1,147 @@
+//! The compiler's limit check (synth/src/envelope.rs, #12): the declared
+//! gait on the design model with the shipped gains, against the drive's
+//! limits. Its time-domain run from rest is held against the exact
+//! periodic steady state of the same loop computed in the frequency domain
+//! (the DFT of one stride's input times the loop's frequency response, on
+//! a subject whose modes are equal, so the loop is time-invariant); a
+//! limit below the gait's peak refuses the build, naming the quantity.
+
+use exo_synth::dense::{self, Mat};
+use exo_synth::design::{self, DesignError, Synthesis};
+use exo_synth::envelope;
+use exo_synth::feasibility;
+use exo_synth::params::Subject;
+use std::f64::consts::PI;
+use std::path::Path;
+
+fn load(name: &str) -> Subject {
+    Subject::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains").join(name)).unwrap()
+}
+
+/// The periodic steady state `y = C x` of `x⁺ = A x + E w` for an input
+/// of period `w.len()` samples: `Y_h = C (z_h I − A)⁻¹ E W_h`,
+/// `z_h = e^{2πi h / N}`, through a real `2n` system per frequency.
+fn periodic_output(a: &Mat, e: &Mat, c: &Mat, w: &[[f64; 2]]) -> Vec<f64> {
+    let (n, big_n) = (a.rows(), w.len());
+    let mut y = vec![0.0; big_n];
+    for h in 0..big_n {
+        let theta = 2.0 * PI * h as f64 / big_n as f64;
+        // W_h = Σ_k w_k e^{−iθk}.
+        let (mut wr, mut wi) = ([0.0; 2], [0.0; 2]);
+        for (k, wk) in w.iter().enumerate() {
+            for j in 0..2 {
+                wr[j] += wk[j] * (theta * k as f64).cos();
+                wi[j] -= wk[j] * (theta * k as f64).sin();
+            }
+        }
+        // (cos θ I − A) xr − sin θ xi = E wr,  sin θ xr + (cos θ I − A) xi = E wi.
+        let mut m = Mat::zeros(2 * n, 2 * n);
+        for i in 0..n {
+            for j in 0..n {
+                let d = if i == j { theta.cos() } else { 0.0 } - a[(i, j)];
+                m[(i, j)] = d;
+                m[(n + i, n + j)] = d;
+            }
+            m[(i, n + i)] = -theta.sin();
+            m[(n + i, i)] = theta.sin();
+        }
+        let rhs = Mat::from_fn(2 * n, 1, |i, _| {
+            let (row, part) = if i < n { (i, &wr) } else { (i - n, &wi) };
+            (0..2).map(|j| e[(row, j)] * part[j]).sum()
+        });
+        let x = dense::solve(&m, &rhs).expect("the loop has no pole on the unit circle");
+        let (yr, yi) = ((0..n).map(|j| c[(0, j)] * x[(j, 0)]).sum::<f64>(), (0..n).map(|j| c[(0, j)] * x[(n + j, 0)]).sum::<f64>());
+        // y_k = (1/N) Σ_h Y_h e^{iθk}.
+        for (k, yk) in y.iter_mut().enumerate() {
+            *yk += (yr * (theta * k as f64).cos() - yi * (theta * k as f64).sin()) / big_n as f64;
+        }
+    }
+    y
+}
+
+#[test]
+fn the_gait_peaks_equal_the_loops_periodic_steady_state() {
+    // Equal modes: the Markov jump loop is one linear loop, whatever the phase.
+    let mut s = load("paper-physical.toml");
+    s.human.k_h = vec![200.0; 5];
+    s.human.b_h = vec![2.0; 5];
+    let d = design::compile(&s).unwrap();
+    let an = &d.analysis;
+    let syn = Synthesis::new(&s, an).unwrap();
+    let kept = &an.split.kept;
+    let k: Vec<Mat> = d.k_f32.iter().map(|k| Mat::from_fn(1, kept.len(), |_, c| k[kept[c]] as f64)).collect();
+    let closed = syn.closed_loops(&k);
+    let env = envelope::nominal(&syn, &closed, &k);
+
+    let (ts, period) = (s.model.ts_s, s.gait_demand.stride_s as f64);
+    let ticks = (period / ts).round() as usize;
+    let w: Vec<[f64; 2]> = (0..ticks)
+        .map(|tick| {
+            let (knee, tau) = feasibility::gait_at(&s, tick as f64 * ts / period);
+            [knee[1], tau]
+        })
+        .collect();
+    let disc = &an.discrete[0];
+    let e = Mat::from_fn(kept.len(), 2, |i, j| if j == 0 { disc.g[(kept[i], 0)] } else { disc.b_d[(kept[i], 0)] });
+    let r = &s.robot;
+    let position = |state: usize| kept.iter().position(|&j| j == state).unwrap();
+    let mut speed = Mat::zeros(1, kept.len());
+    speed[(0, position(0))] = r.n_r / r.k_s;
+    speed[(0, position(3))] = r.n_r;
+    let mut torque = Mat::zeros(1, kept.len());
+    torque[(0, position(1))] = 1.0;
+    for (row, c) in [(0, &k[0]), (1, &speed), (2, &torque)] {
+        let y = periodic_output(&closed[0], &e, c, &w);
+        let oracle = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let got = env.rows[row].gait_peak;
+        assert!((got - oracle).abs() <= 1e-3 * oracle, "{}: {got} against the steady state's {oracle}", env.rows[row].quantity);
+    }
+    // Not a trivial agreement: the loop's command is not the feasibility
+    // check's ideal (τ_i = 0) motor speed.
+    let ideal = feasibility::check(&s).required.motor_speed_peak_rad_s;
+    assert!((env.rows[0].gait_peak - ideal).abs() > 0.05 * ideal, "{} vs {ideal}", env.rows[0].gait_peak);
+}
+
+#[test]
+fn a_limit_below_what_the_gains_ask_on_the_gait_refuses_the_build() {
+    let s = load("paper-physical.toml");
+    let d = design::compile(&s).unwrap();
+    let command = d.limits.rows[0].gait_peak;
+    assert!(d.limits.exceeded().is_empty(), "{}", d.limits.table());
+    // Above the feasibility check's ideal demand (it passes), below the loop's peak.
+    let ideal = feasibility::check(&s).required.motor_speed_peak_rad_s;
+    let limit = 0.5 * (ideal + command);
+    assert!(ideal < limit && limit < command, "{ideal} < {limit} < {command}");
+    let mut low = s.clone();
+    low.limits.max_motor_velocity_rad_s = limit as f32;
+    match design::compile(&low) {
+        Err(DesignError::Proof { proof, detail, .. }) => {
+            assert!(proof.starts_with("limit check"), "{proof}");
+            assert!(detail.contains("command (motor velocity) reaches") && detail.contains("limits.max_motor_velocity_rad_s"), "{detail}");
+        }
+        other => panic!("not refused by the limit check: {:?}", other.map(|d| d.limits.table())),
+    }
+    // For the simulator only, it builds and shows the row over its limit.
+    low.actuator.simulation_only = true;
+    let d = design::compile(&low).unwrap();
+    assert_eq!(d.limits.exceeded().len(), 1);
+    assert!(d.limits.table().contains('✗'));
+}
+
+#[test]
+fn the_last_two_strides_agree() {
+    // The peaks are of a stride the loop repeats: one more stride from rest
+    // changes none by more than 0.1 %.
+    let s = load("paper-physical.toml");
+    let d = design::compile(&s).unwrap();
+    let an = &d.analysis;
+    let syn = Synthesis::new(&s, an).unwrap();
+    let kept = &an.split.kept;
+    let k: Vec<Mat> = d.k_f32.iter().map(|k| Mat::from_fn(1, kept.len(), |_, c| k[kept[c]] as f64)).collect();
+    let closed = syn.closed_loops(&k);
+    let once = envelope::nominal(&syn, &closed, &k);
+    let more = envelope::nominal_over(&syn, &closed, &k, envelope::STRIDES + 1);
+    for (a, b) in once.rows.iter().zip(&more.rows) {
+        assert!((a.gait_peak - b.gait_peak).abs() <= 1e-3 * b.gait_peak, "{}: {} vs {}", a.quantity, a.gait_peak, b.gait_peak);
+    }
+}
