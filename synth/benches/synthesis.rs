@@ -39,6 +39,7 @@ fn stages(c: &mut Criterion, name: &str) {
     g.bench_function("proof: MSS radius", |b| b.iter(|| spectral::mss_radius(black_box(&closed), &syn.chain)));
     g.bench_function("proof: coupled Lyapunov SDP", |b| b.iter(|| lmi::certify(black_box(&closed), &syn.chain, None, &scale).unwrap()));
     g.bench_function("proof: robust S-procedure SDP", |b| b.iter(|| syn.robust_certificate(black_box(&sol.k), &scale).unwrap()));
+    g.bench_function("limit check (the declared gait)", |b| b.iter(|| exo_synth::envelope::nominal(&syn, black_box(&closed), &sol.k)));
     g.bench_function("total build (mu fixed)", |b| b.iter(|| design::compile(black_box(&s)).unwrap()));
     // The μ search of the robust regulator (Algorithm 3), as `mu = "auto"`.
     let mut auto = s.clone();

@@ -25,8 +25,7 @@
 //!
 //! Outputs: the command; the motor speed `N_r (τ̇_r / K_s + φ̇_r)`; τ_r; the
 //! wheel acceleration `ω̇_w = τ̈_r / K_s + φ̈_r`; from these the motor current
-//! `(J_w ω̇_w + τ_gear) / (N_r k_t) + I_0 sgn ω_m` (`τ_gear = τ_r / η_f` when
-//! the motor drives, `τ_r η_b` when driven) and the voltage `R I + k_t ω_m`.
+//! and voltage by the feasibility check's motor model ([`crate::feasibility::motor`]).
 
 use crate::dense::Mat;
 use crate::design::Synthesis;
@@ -152,8 +151,9 @@ fn outputs(syn: &Synthesis, a: usize, k: &Mat) -> Outputs {
     let (row0, g0) = continuous_row(syn, a, k, 0);
     let (row3, g3) = continuous_row(syn, a, k, 3);
     rows[3] = row0.iter().zip(&row3).map(|(x0, x3)| x0 / r.k_s + x3).collect();
-    // The free integrators (absolute angles) enter none of these rows: the
-    // kept states carry them all.
+    // A free integrator's column is a unit vector in every mode
+    // (`structure::free_integrators`): no other state's derivative weighs it,
+    // so these rows (derivatives and velocities) leave nothing out.
     let mut c = Mat::from_fn(4, split.kept.len(), |i, j| rows[i][split.kept[j]]);
     for j in 0..split.kept.len() {
         c[(0, j)] = k[(0, j)];
@@ -183,17 +183,6 @@ fn limits(syn: &Synthesis) -> [f64; 5] {
     ]
 }
 
-/// Motor current and voltage from the motor speed, τ_r and the wheel
-/// acceleration at one instant.
-fn electrical(syn: &Synthesis, speed: f64, tau_r: f64, accel: f64) -> (f64, f64) {
-    let (r, a) = (&syn.subject.robot, &syn.subject.actuator);
-    let (kt, res) = (a.torque_constant_nm_a as f64, a.terminal_resistance_ohm as f64);
-    let drives = tau_r * speed >= 0.0;
-    let gear = if drives { tau_r / a.gear_efficiency_forward as f64 } else { tau_r * a.gear_efficiency_backward as f64 };
-    let current = (r.j_w * accel + gear) / (r.n_r * kt) + a.no_load_current_a as f64 * speed.signum();
-    (current, res * current + kt * speed)
-}
-
 /// The loop on the declared gait (reduced closed loops `closed` with
 /// reduced gains `k`, both of the shipped f32 gains): [`STRIDES`] from rest.
 pub fn nominal(syn: &Synthesis, closed: &[Mat], k: &[Mat]) -> Envelope {
@@ -219,7 +208,7 @@ pub fn nominal_over(syn: &Synthesis, closed: &[Mat], k: &[Mat], strides: usize) 
         let w = Mat::from_fn(2, 1, |i, _| if i == 0 { knee[1] } else { tau });
         if tick >= (strides - 1) * ticks_per_stride {
             let y = &outs[a].c.matmul(&x) + &outs[a].d.matmul(&w);
-            let (current, voltage) = electrical(syn, y[(1, 0)], y[(2, 0)], y[(3, 0)]);
+            let (_, current, voltage) = crate::feasibility::motor(s, y[(1, 0)] / s.robot.n_r, y[(3, 0)], y[(2, 0)]);
             for (p, v) in peaks.iter_mut().zip([y[(0, 0)], y[(1, 0)], y[(2, 0)], current, voltage]) {
                 *p = p.max(v.abs());
             }

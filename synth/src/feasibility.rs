@@ -89,13 +89,25 @@ pub fn gait_at(s: &Subject, x: f64) -> ([f64; 3], f64) {
     (knee, r.j_r * knee[2] + r.b_r * knee[1] - hanging_torque(r.m_r, r.d_r, r.j_r, thigh_length, thigh, knee[0]))
 }
 
+/// The motor's torque, current and voltage `(τ_m, I, V)` for the wheel at
+/// `ω_w`, accelerating at `α_w`, with the spring at `τ_r`: the gear passes
+/// `τ_r / η_f` when the motor drives the load and `τ_r η_b` when the load
+/// drives it, `τ_m = (J_w α_w + τ_gear) / N_r + k_t I_0 sgn ω_m`,
+/// `I = τ_m / k_t`, `V = R I + k_t ω_m`.
+pub fn motor(s: &Subject, omega_w: f64, alpha_w: f64, tau_r: f64) -> (f64, f64, f64) {
+    let (r, a) = (&s.robot, &s.actuator);
+    let (kt, res) = (a.torque_constant_nm_a as f64, a.terminal_resistance_ohm as f64);
+    let friction = kt * a.no_load_current_a as f64;
+    let gear = if tau_r * omega_w >= 0.0 { tau_r / a.gear_efficiency_forward as f64 } else { tau_r * a.gear_efficiency_backward as f64 };
+    let omega_m = r.n_r * omega_w;
+    let tau_m = (r.j_w * alpha_w + gear) / r.n_r + friction * omega_m.signum();
+    let current = tau_m / kt;
+    (tau_m, current, res * current + kt * omega_m)
+}
+
 /// The inverse dynamics of one stride: per point (τ_r, ω_w, ω_m, τ_m, I, V, P_mech).
 fn stride(s: &Subject) -> Vec<[f64; 7]> {
     let r = &s.robot;
-    let a = &s.actuator;
-    let (kt, res) = (a.torque_constant_nm_a as f64, a.terminal_resistance_ohm as f64);
-    let friction = kt * a.no_load_current_a as f64;
-    let (eta_f, eta_b) = (a.gear_efficiency_forward as f64, a.gear_efficiency_backward as f64);
     let period = s.gait_demand.stride_s as f64;
     let dt = period / POINTS as f64;
     let knee_at = |k: usize| s.gait_demand.speed_class.knee().at(k as f64 / POINTS as f64, period);
@@ -110,12 +122,8 @@ fn stride(s: &Subject) -> Vec<[f64; 7]> {
             let omega_w = dphi + dtau / r.k_s;
             let alpha_w = ddphi + ddtau / r.k_s;
             let tau = at(i);
-            let gear = if tau * omega_w >= 0.0 { tau / eta_f } else { tau * eta_b };
-            let omega_m = r.n_r * omega_w;
-            let tau_m = (r.j_w * alpha_w + gear) / r.n_r + friction * omega_m.signum();
-            let current = tau_m / kt;
-            let voltage = res * current + kt * omega_m;
-            [tau, omega_w, omega_m, tau_m, current, voltage, tau * dphi]
+            let (tau_m, current, voltage) = motor(s, omega_w, alpha_w, tau);
+            [tau, omega_w, r.n_r * omega_w, tau_m, current, voltage, tau * dphi]
         })
         .collect()
 }
