@@ -700,6 +700,8 @@ pub struct FaultRow {
     pub tolerated: bool,
     pub rms_ratio_median: f64,
     pub rms_ratio_worst: f64,
+    /// The worst ratio's run: its τ_i RMS over the 5 s and its twin's [Nm].
+    pub rms_worst_run: (f64, f64),
 }
 
 /// How much worse a timing fault may make τ_i (RMS over the 5 s from it,
@@ -752,8 +754,10 @@ pub fn fault_campaign(gains: &CheckedGains, setup: &Setup, seeds: usize, progres
             reasons.dedup();
             let expected = fault.expected_reasons();
             let reasons_match = reasons.iter().all(|r| expected.contains(r));
-            let mut ratios: Vec<f64> = mine.iter().map(|(s, o)| o.tau_i_rms_after / healthy(*s)).collect();
-            ratios.sort_by(f64::total_cmp);
+            let mut runs: Vec<(f64, (f64, f64))> =
+                mine.iter().map(|(s, o)| (o.tau_i_rms_after / healthy(*s), (o.tau_i_rms_after, healthy(*s)))).collect();
+            runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let ratios: Vec<f64> = runs.iter().map(|r| r.0).collect();
             FaultRow {
                 fault: fault.name(),
                 runs: mine.len(),
@@ -769,6 +773,7 @@ pub fn fault_campaign(gains: &CheckedGains, setup: &Setup, seeds: usize, progres
                 tolerated: fault.tolerated(),
                 rms_ratio_median: ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN),
                 rms_ratio_worst: ratios.last().copied().unwrap_or(f64::NAN),
+                rms_worst_run: runs.last().map_or((f64::NAN, f64::NAN), |r| r.1),
             }
         })
         .collect()
@@ -817,18 +822,23 @@ pub fn render_faults(rows: &[FaultRow], seeds: usize) -> String {
     let timing: Vec<&FaultRow> = rows.iter().filter(|r| r.tolerated).collect();
     if !timing.is_empty() {
         let _ = writeln!(out, "\nTiming faults, which the loop must ride through (no stop; τ_i RMS over the 5 s from the fault ≤ {TOLERATED_RMS_RATIO}× its healthy twin's, the same subject and motion without the fault):");
-        let _ =
-            writeln!(out, "{:32} {:>9} {:>24} {:>8}  {:>20}  stops", "fault", "rode", "τ_i RMS / twin: median", "worst", "max |cmd| after");
+        let _ = writeln!(
+            out,
+            "{:32} {:>9} {:>24} {:>8} {:>18}  {:>20}  stops",
+            "fault", "rode", "τ_i RMS / twin: median", "worst", "(worst: Nm / twin)", "max |cmd| after"
+        );
         for r in timing {
             all_ok &= r.passed();
             let _ = writeln!(
                 out,
-                "{:32} {:>4}/{:<4} {:>17.2} {:>8.2}  {:>10.0} (≤ {:.0})  {}{}",
+                "{:32} {:>4}/{:<4} {:>17.2} {:>8.2}    {:>5.2} / {:<5.2}  {:>10.0} (≤ {:.0})  {}{}",
                 r.fault,
                 r.runs - r.detected,
                 r.runs,
                 r.rms_ratio_median,
                 r.rms_ratio_worst,
+                r.rms_worst_run.0,
+                r.rms_worst_run.1,
                 r.max_command_after,
                 r.command_limit,
                 if r.reasons.is_empty() { "none".into() } else { r.reasons.join(", ") },

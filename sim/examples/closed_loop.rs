@@ -38,6 +38,7 @@ fn main() {
                 dphi_h: s.dphi_h as f32,
                 phi_h: s.phi_h as f32,
                 thigh: [0.0; 3],
+                knee_ahead: None,
             };
             let u = match mode {
                 0 => 0.0,

@@ -383,6 +383,7 @@ pub fn measurements(p: &Physical, x: &Mat) -> exo_runtime::core::control::Measur
         dphi_h: x[(5, 0)] as f32,
         phi_h: x[(6, 0)] as f32,
         thigh: [0.0; 3],
+        knee_ahead: None,
     }
 }
 

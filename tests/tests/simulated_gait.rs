@@ -48,6 +48,27 @@ fn markovian_cascade_beats_motor_off_and_pid_in_every_gait_phase() {
 }
 
 #[test]
+fn the_gait_predictors_feed_forward_lowers_the_interaction_torque() {
+    // The shipped subject feeds half the predicted knee's link dynamics
+    // forward (`outer.predictive_feedforward`); its twin without it. The
+    // predictor's sign, lead or wiring wrong would leave τ_i as it was or
+    // raise it. Measured (60 s, seed 1): 1.36 Nm with it, 1.64 without.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.gains");
+    let with = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
+    assert!(with.outer.predictive_feedforward > 0.0, "the shipped subject uses the predictor");
+    let mut raw = with.clone().into_inner();
+    raw.outer.predictive_feedforward = 0.0;
+    let without = exo_runtime::CheckedGains::new(raw).unwrap();
+    let setup = Setup::new(Experiment::Gait, 30.0, 1);
+    let a = run(&with, &with, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    let b = run(&with, &without, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    assert!(a.stop.is_none() && b.stop.is_none(), "{:?} {:?}", a.stop, b.stop);
+    let (rms_a, rms_b) = (a.metrics.tau_i.rms(), b.metrics.tau_i.rms());
+    println!("τ_i RMS with the predictor {rms_a:.3}, without {rms_b:.3}");
+    assert!(rms_a < 0.9 * rms_b, "with the predictor {rms_a:.3} Nm, without {rms_b:.3}");
+}
+
+#[test]
 fn free_movements_with_the_chain_given_to_the_controller() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical-free.gains");
     let g = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
@@ -112,12 +133,16 @@ fn the_loop_runs_over_the_simulated_can_bus() {
 }
 
 /// The project's claim about switching, as a tested fact (#18, #12): on the
-/// physical world the five-mode design and one LQR for the mean human give
-/// the same interaction torque within 5 % (measured, 4 subjects × 20 s:
-/// see the printed figures). Neither may stop, or it is not a comparison.
-/// If a design makes the switching pay, this is the test whose claim changes.
+/// physical world, with the gait predictor's feed-forward (which took away
+/// the swing's bias that had hidden it), the five-mode design beats one LQR
+/// for the mean human by a few per cent at the design's delay: measured
+/// 6.0 % on these 4 subjects × 20 s (see the printed figures), 4 % on the
+/// medians of 20 subjects × 60 s (1.21 against 1.26 Nm), nothing at 2 or 3
+/// ticks. Without the predictor the two were within 1 %. Neither may stop,
+/// or it is not a comparison. If a design makes the switching pay more, or
+/// not at all, this is the test whose claim changes.
 #[test]
-fn switching_between_modes_buys_nothing_yet_on_the_physical_world() {
+fn switching_between_modes_buys_a_few_per_cent_on_the_physical_world() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.toml");
     let subject = exo_synth::params::Subject::load(&path).unwrap();
     let g = paper_gains();
@@ -137,7 +162,7 @@ fn switching_between_modes_buys_nothing_yet_on_the_physical_world() {
     }
     let ratio = sum_single / sum_markovian;
     println!("single-mode / markovian: {ratio:.3}");
-    assert!((ratio - 1.0).abs() < 0.05, "single-mode / markovian τ_i RMS = {ratio:.3}: the switching now matters; update the claim");
+    assert!((1.02..1.15).contains(&ratio), "single-mode / markovian τ_i RMS = {ratio:.3}: the switching's worth changed; update the claim");
 }
 
 /// Out of the sagittal plane (#18): the hip ad/abducts ±0.09 rad per stride

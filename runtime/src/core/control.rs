@@ -10,6 +10,7 @@
 
 use crate::core::gains::{CheckedGains, E_INDEX, MAX_COMMANDS_IN_FLIGHT, PLANT_STATES, STATE_DIM};
 use crate::core::normative::hanging_torque;
+use crate::core::predictor::KneeAhead;
 
 /// What the controller measures each tick (already in joint units).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -31,6 +32,9 @@ pub struct Measured {
     /// The thigh from the downward vertical (positive backward), its rate
     /// and acceleration [rad, rad/s, rad/s²] (thigh IMU).
     pub thigh: [f32; 3],
+    /// The wearer's knee `outer.prediction_lead_s` ahead, from the gait
+    /// predictor (`None`: not learnt, or not used).
+    pub knee_ahead: Option<KneeAhead>,
 }
 
 /// First-order low-pass filtered backward difference.
@@ -234,7 +238,13 @@ impl Controller {
                 let link = g.robot.j_r * ddphi_r + g.robot.b_r * m.dphi_r;
                 let r = &g.robot;
                 let hanging = hanging_torque(r.m_r, r.d_r, r.j_r, g.derived().thigh_length_m, m.thigh, m.phi_r);
-                let tau_r_desired = -o.interaction_gain * feedback + o.link_feedforward * link - o.gravity_feedforward * hanging;
+                // The predicted knee: what the link's inertia and damping need
+                // to be where the wearer will be when this command acts.
+                let predicted = m.knee_ahead.map_or(0.0, |k| o.predictive_feedforward * (r.j_r * k.acceleration + r.b_r * k.rate));
+                let bound = g.limits.max_tau_r_nm;
+                let predicted = if predicted.is_finite() { predicted.max(-bound).min(bound) } else { 0.0 };
+                let tau_r_desired =
+                    -o.interaction_gain * feedback + o.link_feedforward * link - o.gravity_feedforward * hanging + predicted;
                 self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &limits)
             }
             ControllerKind::Pid => self.pid(g, m, dtau_i, &limits),
@@ -357,8 +367,17 @@ mod tests {
     fn command_is_the_gain_times_the_state() {
         let g = paper();
         let mut c = Controller::new(ControllerKind::Markovian);
-        let m =
-            Measured { tau_r: 0.5, motor_velocity: 3.0, tau_i: 0.2, dphi_r: 0.01, phi_r: 0.3, dphi_h: -0.02, phi_h: 0.25, thigh: [0.0; 3] };
+        let m = Measured {
+            tau_r: 0.5,
+            motor_velocity: 3.0,
+            tau_i: 0.2,
+            dphi_r: 0.01,
+            phi_r: 0.3,
+            dphi_h: -0.02,
+            phi_h: 0.25,
+            thigh: [0.0; 3],
+            knee_ahead: None,
+        };
         let o = c.step_inner(&g, 1, &m, 0.0);
         // Integral zero on the first sample; τ̇_r = K_s (ω_m/N_r − φ̇_r).
         let k = &g.modes[1].k;
@@ -451,6 +470,26 @@ mod tests {
         let k_isw = dot(&g.modes[3].k, &x);
         let k_lr = dot(&g.modes[0].k, &x);
         assert!((k_isw - k_lr).abs() > 1e-3);
+    }
+
+    #[test]
+    fn the_predicted_knee_is_fed_forward_by_the_links_inverse_dynamics_and_bounded() {
+        let mut raw = paper().into_inner();
+        raw.outer.predictive_feedforward = 0.5;
+        raw.outer.prediction_lead_s = 0.04;
+        let g = CheckedGains::new(raw).unwrap();
+        let ahead = KneeAhead { rate: 2.0, acceleration: -30.0 };
+        let desired = |k: Option<KneeAhead>| {
+            Controller::new(ControllerKind::Markovian).step(&g, 1, &Measured { knee_ahead: k, ..at_rest() }).tau_r_desired
+        };
+        let (j_r, b_r) = (g.robot.j_r, g.robot.b_r);
+        let fed = desired(Some(ahead)) - desired(None);
+        let expected = 0.5 * (j_r * -30.0 + b_r * 2.0);
+        assert!((fed - expected).abs() < 1e-4 * expected.abs().max(1.0), "{fed} vs {expected}");
+        // A wild prediction is held to the link torque limit; a NaN adds nothing.
+        let wild = desired(Some(KneeAhead { rate: 0.0, acceleration: 1e9 })) - desired(None);
+        assert!((wild - g.limits.max_tau_r_nm).abs() < 1e-3, "{wild}");
+        assert_eq!(desired(Some(KneeAhead { rate: f32::NAN, acceleration: 0.0 })), desired(None));
     }
 
     #[test]

@@ -10,6 +10,7 @@
 //! - [`estimator`] (Algorithm 1), [`gait`] (Algorithm 2), [`control`] (the
 //!   cascade of eq. 18 and the Markovian inner loop), [`supervisor`];
 //! - [`fastmath`]: the f32 sine, cosine and square root the tick uses (no f64 on the FPU-less-for-double MCU);
+//! - [`predictor`]: the wearer's knee over the next ticks, learnt stride by stride (the gait feed-forward);
 //! - [`tick`]: one leg's 5 ms tick, composing them.
 
 pub mod actuator;
@@ -21,6 +22,7 @@ pub mod gains;
 pub mod gait;
 pub mod normative;
 pub mod partition;
+pub mod predictor;
 pub mod proof;
 pub mod rules;
 pub mod settings;

@@ -148,8 +148,10 @@ impl schemars::JsonSchema for DerivativeGain {
     }
 }
 
-/// Outer interaction-torque loop (eq. 18, scaled, with the link feed-forward):
-/// `τ_r^d = −c (K_p τ_i + K_d τ̇_i) + f (J_r φ̈_r + B_r φ̇_r)`, `K_p = 1`.
+/// Outer interaction-torque loop (eq. 18, scaled, with the feed-forwards):
+/// `τ_r^d = −c (K_p τ_i + K_d τ̇_i) + f (J_r φ̈_r + B_r φ̇_r) − g τ_hang
+/// + p (J_r φ̈_h + B_r φ̇_h)(t + lead)`, `K_p = 1`, the last from the gait
+/// predictor ([`crate::core::predictor`]).
 #[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
@@ -168,6 +170,14 @@ pub struct OuterLoop {
     /// (`−τ_hang`, [`crate::core::normative::hanging_torque`], from the thigh
     /// IMU and the link encoder) fed forward into τ_r^d; 0 is the paper's loop.
     pub gravity_feedforward: f32,
+    /// `p`: fraction (0–1) of the link's inverse dynamics on the wearer's
+    /// knee as the gait predictor expects it `prediction_lead_s` ahead,
+    /// `J_r φ̈_h + B_r φ̇_h`, fed forward into τ_r^d (bounded by
+    /// `limits.max_tau_r_nm`); 0: no predictor runs.
+    pub predictive_feedforward: f32,
+    /// How far ahead the predictor looks [s]: about the time from a command
+    /// to its effect on τ_r (the bus delay, the drive's loop, the spring).
+    pub prediction_lead_s: f32,
 }
 
 impl OuterLoop {
@@ -188,7 +198,10 @@ impl OuterLoop {
             bound!(0.0, 1.0, "s").check("outer.derivative_gain", kd as f64)?;
         }
         bound!(0.0, 1.0, "(a fraction)").check("outer.link_feedforward", self.link_feedforward as f64)?;
-        bound!(0.0, 1.0, "(a fraction)").check("outer.gravity_feedforward", self.gravity_feedforward as f64)
+        bound!(0.0, 1.0, "(a fraction)").check("outer.gravity_feedforward", self.gravity_feedforward as f64)?;
+        bound!(0.0, 1.0, "(a fraction)").check("outer.predictive_feedforward", self.predictive_feedforward as f64)?;
+        bound!(0.0, 0.2, "s", "beyond 0.2 s (a seventh of a stride) it predicts another part of the stride")
+            .check("outer.prediction_lead_s", self.prediction_lead_s as f64)
     }
 
     /// K_d of eq. (18) in a mode of human damping `b_h`, attachment damping `b_a` [s].

@@ -403,6 +403,7 @@ mod tests {
                 dphi_h: 0.5,
                 phi_h: 0.21,
                 thigh: [0.0; 3],
+                knee_ahead: None,
             },
             gait_stuck: false,
             ft_inconsistent: false,

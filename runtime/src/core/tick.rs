@@ -9,6 +9,7 @@ use crate::core::control::{ControlOutput, Controller, ControllerKind, Measured};
 use crate::core::estimator::{along, angle_about, relative, velocity_about, without_heading, BackwardDifference, ImuFilter, Quat};
 use crate::core::gains::CheckedGains;
 use crate::core::gait::{GaitDetector, GaitOutput, GaitSample, Phase};
+use crate::core::predictor::GaitPredictor;
 use crate::core::supervisor::{self, Decision, Source, State, Supervisor};
 
 /// Thigh, shank and foot.
@@ -120,6 +121,8 @@ pub struct Leg {
     /// The thigh's angular acceleration (filtered derivative of its rate).
     thigh_acceleration: crate::core::control::FilteredDerivative,
     gait: GaitDetector,
+    /// The wearer's stride, learnt for the predictive feed-forward.
+    predictor: GaitPredictor,
     controller: Controller,
     supervisor: Supervisor,
     last_tick_us: Option<u64>,
@@ -158,6 +161,7 @@ impl Leg {
             ankle_acceleration: BackwardDifference::new(),
             thigh_acceleration: crate::core::control::FilteredDerivative::new(),
             gait: GaitDetector::new(),
+            predictor: GaitPredictor::new(),
             controller: Controller::new(kind),
             supervisor: Supervisor::new(),
             last_tick_us: None,
@@ -263,6 +267,13 @@ impl Leg {
             self.gait.restart_timer();
         }
         let gait = self.gait.update(&g.gait, &GaitSample { ankle_acceleration, foot_rate }, dt);
+        // The predictor runs only when its feed-forward is used (its cost
+        // stays off the tick otherwise).
+        let knee_ahead = if g.outer.predictive_feedforward > 0.0 {
+            self.predictor.update(knee_angle, dt, gait.heel_strike, gait.stuck, g.outer.prediction_lead_s)
+        } else {
+            None
+        };
         let drive = self.last_drive.unwrap_or_default();
         let link = self.last_link.unwrap_or_default();
         let measured = Measured {
@@ -275,6 +286,7 @@ impl Leg {
             dphi_h: knee_velocity,
             phi_h: knee_angle,
             thigh,
+            knee_ahead,
         };
         // F/T against the attachment model, eq. (1): a persistent residual is
         // an offset drift (the F/T hides a real τ_i from the controller).

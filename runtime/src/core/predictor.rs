@@ -1,0 +1,382 @@
+//! A predictor of the wearer's knee over the next ticks, learnt online stride
+//! by stride (#12's gait feed-forward, the paper's "future work" of an
+//! inverse-dynamics term): the knee angle the estimator gives over each
+//! stride, as a function of the cycle fraction since heel strike, is reduced
+//! to its first [`HARMONICS`] Fourier harmonics (the representation, and the
+//! count, of the normative curves in [`crate::core::normative`], which
+//! reproduce Schwartz et al.'s class means within 0.6°); the learnt curve is a
+//! running average of those strides. Its derivatives are exact on the series
+//! (no differentiated noise) and are evaluated `lead` seconds ahead of now:
+//! where the knee will be when a command sent now has acted.
+//!
+//! Cost on the controller (#16's budget): the stride's Fourier sums take
+//! every [`LEARN_EVERY`]-th sample; the learnt rate and acceleration are
+//! tabulated over the cycle once a stride ([`TABLE`] points) and read by
+//! linear interpolation each tick. Fixed size (about 420 bytes), no
+//! allocation, no panics; the output is `None` until [`STRIDES_TO_TRUST`]
+//! consistent strides are learnt, and again after a stuck gait, an irregular
+//! stride or a stride that runs long.
+
+use crate::core::fastmath::sin_cos;
+
+/// Harmonics of the learnt curve.
+pub const HARMONICS: usize = 8;
+/// Coefficients: the mean, then (cos, sin) of each harmonic [rad].
+const COEFFICIENTS: usize = 1 + 2 * HARMONICS;
+/// The stride's sums take one sample in this many: at 5 ms ticks, one every
+/// 20 ms, 30 a stride at the shortest accepted (0.6 s). On an even grid the
+/// sum is exact for harmonics below half the samples a stride (15 > 8).
+pub const LEARN_EVERY: u16 = 4;
+/// Points of the rate and acceleration tables over the cycle. Linear
+/// interpolation between them errs by at most 1 − cos(π h / TABLE) of
+/// harmonic h: 7.6 % of the 8th, 0.5 % of the 2nd.
+pub const TABLE: usize = 64;
+/// Weight of the newest stride in the learnt curve: the curve follows a
+/// change of gait within about three strides, and one odd stride moves it by
+/// a third.
+const STRIDE_WEIGHT: f32 = 0.3;
+/// Consistent strides needed before the prediction is used.
+pub const STRIDES_TO_TRUST: u8 = 3;
+/// Largest relative change of the stride period from one stride to the next
+/// that is still the same gait (a stride's samples are placed on the cycle
+/// by the previous period).
+const PERIOD_CHANGE: f32 = 0.2;
+/// Stride periods accepted [s] (the gait detector's own range).
+const STRIDE_RANGE_S: (f32, f32) = (0.6, 3.0);
+/// A stride that has run this fraction beyond the learnt period is not the
+/// learnt gait any more: no prediction until it ends.
+const OVERRUN: f32 = 1.2;
+const TAU: f32 = 2.0 * core::f32::consts::PI;
+
+/// The wearer's knee ahead of now: rate [rad/s] and acceleration [rad/s²].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct KneeAhead {
+    pub rate: f32,
+    pub acceleration: f32,
+}
+
+/// The learnt stride of one leg.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GaitPredictor {
+    learnt: [f32; COEFFICIENTS],
+    /// This stride's integrals of the angle against 1, cos, sin over the
+    /// cycle fraction, and the fraction covered.
+    sums: [f32; COEFFICIENTS],
+    covered: f32,
+    /// The stride's samples were all finite.
+    clean: bool,
+    since_strike_s: f32,
+    /// Samples since the heel strike.
+    samples: u16,
+    /// The last accepted stride period [s] (0 before the first) and its inverse.
+    period_s: f32,
+    inverse_period: f32,
+    /// The learnt rate and acceleration at cycle fractions i / TABLE, in
+    /// units of `scale` (i16: the table's 256 bytes keep a leg's state, and
+    /// the controller's stack where it is built, small).
+    table: [[i16; 2]; TABLE],
+    scale: [f32; 2],
+    /// Consistent strides learnt, up to [`STRIDES_TO_TRUST`].
+    strides: u8,
+}
+
+impl Default for GaitPredictor {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// `f(h, cos hθ, sin hθ)` for h = 1..=HARMONICS, from `(sin θ, cos θ)` by rotation.
+fn each_harmonic((s1, c1): (f32, f32), mut f: impl FnMut(usize, f32, f32)) {
+    let (mut s, mut c) = (s1, c1);
+    for h in 1..=HARMONICS {
+        f(h, c, s);
+        (s, c) = (s * c1 + c * s1, c * c1 - s * s1);
+    }
+}
+
+/// `v / scale` rounded to the nearest i16 (saturating).
+fn quantise(v: f32, scale: f32) -> i16 {
+    let q = v / scale;
+    (q + if q >= 0.0 { 0.5 } else { -0.5 }) as i16
+}
+
+impl GaitPredictor {
+    pub const fn new() -> Self {
+        Self {
+            learnt: [0.0; COEFFICIENTS],
+            sums: [0.0; COEFFICIENTS],
+            covered: 0.0,
+            clean: true,
+            since_strike_s: 0.0,
+            samples: 0,
+            period_s: 0.0,
+            inverse_period: 0.0,
+            table: [[0; 2]; TABLE],
+            scale: [0.0; 2],
+            strides: 0,
+        }
+    }
+
+    /// Forget the learnt gait (a stuck gait, a stop): it is learnt again
+    /// from the next strides.
+    pub fn reset(&mut self) {
+        *self = Self::new();
+    }
+
+    /// Whether [`GaitPredictor::update`] gives a prediction.
+    pub fn ready(&self) -> bool {
+        self.strides >= STRIDES_TO_TRUST && self.since_strike_s <= OVERRUN * self.period_s
+    }
+
+    /// One sample: the estimated knee angle [rad] `dt` [s] after the last
+    /// one; `heel_strike` when the gait detector saw one at this sample;
+    /// `stuck` when it reports a stuck phase (the learnt gait is dropped).
+    /// Returns the knee's rate and acceleration `lead_s` after this sample,
+    /// from the learnt curve, once [`ready`](GaitPredictor::ready).
+    pub fn update(&mut self, knee_angle: f32, dt: f32, heel_strike: bool, stuck: bool, lead_s: f32) -> Option<KneeAhead> {
+        if stuck {
+            self.reset();
+            return None;
+        }
+        let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
+        if heel_strike {
+            self.end_stride();
+        }
+        if self.period_s > 0.0 && self.samples % LEARN_EVERY == 0 {
+            self.learn(knee_angle, LEARN_EVERY as f32 * dt * self.inverse_period);
+        }
+        let ahead = if self.ready() { Some(self.ahead(lead_s)) } else { None };
+        self.since_strike_s += dt;
+        self.samples = self.samples.saturating_add(1);
+        ahead
+    }
+
+    /// One sample into the stride's sums, standing for the fraction `dx`.
+    fn learn(&mut self, knee_angle: f32, dx: f32) {
+        if !knee_angle.is_finite() {
+            self.clean = false;
+            return;
+        }
+        let v = knee_angle.clamp(-core::f32::consts::PI, core::f32::consts::PI) * dx;
+        self.sums[0] += v;
+        let sums = &mut self.sums;
+        each_harmonic(sin_cos(TAU * self.since_strike_s * self.inverse_period), |h, c, s| {
+            sums[2 * h - 1] += v * c;
+            sums[2 * h] += v * s;
+        });
+        self.covered += dx;
+    }
+
+    /// The tables read `lead_s` after now.
+    fn ahead(&self, lead_s: f32) -> KneeAhead {
+        // x ≥ 0 (time since the strike, a lead ≥ 0) and below 2 (the overrun):
+        // its whole part by conversion, one instruction on an FPU.
+        let x = (self.since_strike_s + lead_s) * self.inverse_period;
+        let p = (x - (x as u32) as f32) * TABLE as f32;
+        let i = (p as usize).min(TABLE - 1);
+        let f = p - i as f32;
+        let (a, b) = (self.table[i], self.table[(i + 1) % TABLE]);
+        let at = |k: usize| (a[k] as f32 + f * (b[k] as f32 - a[k] as f32)) * self.scale[k];
+        KneeAhead { rate: at(0), acceleration: at(1) }
+    }
+
+    /// The learnt curve's rate `Σ ω_h (b_h cos hθ − a_h sin hθ)` and
+    /// acceleration `−Σ ω_h² (a_h cos hθ + b_h sin hθ)`, `ω_h = 2πh / T`, at
+    /// the table's points; each scaled by its bound (`Σ ω_h (|a_h| + |b_h|)`,
+    /// `Σ ω_h² (|a_h| + |b_h|)`), so no entry saturates.
+    fn tabulate(&mut self) {
+        let w = TAU * self.inverse_period;
+        let mut bound = [0.0f32; 2];
+        for h in 1..=HARMONICS {
+            let (a, b) = (self.learnt[2 * h - 1], self.learnt[2 * h]);
+            let wh = w * h as f32;
+            bound[0] += wh * (a.abs() + b.abs());
+            bound[1] += wh * wh * (a.abs() + b.abs());
+        }
+        self.scale = bound.map(|b| if b > 0.0 { b / i16::MAX as f32 } else { 1.0 });
+        for i in 0..TABLE {
+            let (mut rate, mut acceleration) = (0.0, 0.0);
+            let learnt = &self.learnt;
+            each_harmonic(sin_cos(TAU * i as f32 / TABLE as f32), |h, c, s| {
+                let (a, b) = (learnt[2 * h - 1], learnt[2 * h]);
+                let wh = w * h as f32;
+                rate += wh * (b * c - a * s);
+                acceleration -= wh * wh * (a * c + b * s);
+            });
+            self.table[i] = [quantise(rate, self.scale[0]), quantise(acceleration, self.scale[1])];
+        }
+    }
+
+    /// A heel strike: the stride that ends is learnt if it is consistent
+    /// with the last, and the next one starts.
+    fn end_stride(&mut self) {
+        let period = self.since_strike_s;
+        let plausible = (STRIDE_RANGE_S.0..=STRIDE_RANGE_S.1).contains(&period);
+        let consistent = self.period_s > 0.0 && (period / self.period_s - 1.0).abs() <= PERIOD_CHANGE;
+        if plausible && consistent && self.clean && self.covered > 0.0 {
+            // Over the fraction covered (≈ 1): mean, and 2× for the harmonics.
+            let mut stride = [0.0; COEFFICIENTS];
+            for (i, (s, sum)) in stride.iter_mut().zip(self.sums).enumerate() {
+                *s = if i == 0 { 1.0 } else { 2.0 } * sum / self.covered;
+            }
+            let w = if self.strides == 0 { 1.0 } else { STRIDE_WEIGHT };
+            for (l, s) in self.learnt.iter_mut().zip(stride) {
+                *l += w * (s - *l);
+            }
+            self.strides = self.strides.saturating_add(1).min(STRIDES_TO_TRUST);
+        } else {
+            self.strides = 0;
+        }
+        self.period_s = if plausible { period } else { 0.0 };
+        self.inverse_period = if plausible { 1.0 / period } else { 0.0 };
+        if self.strides > 0 {
+            // The derivatives depend on the period too: every stride.
+            self.tabulate();
+        }
+        self.sums = [0.0; COEFFICIENTS];
+        self.covered = 0.0;
+        self.clean = true;
+        self.since_strike_s = 0.0;
+        self.samples = 0;
+    }
+
+    /// The learnt knee angle at cycle fraction `x` [rad] (0 before any stride).
+    pub fn angle_at(&self, x: f32) -> f32 {
+        let mut v = self.learnt[0];
+        each_harmonic(sin_cos(TAU * x), |h, c, s| v += self.learnt[2 * h - 1] * c + self.learnt[2 * h] * s);
+        v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::normative::SpeedClass;
+
+    const TS: f32 = 0.005;
+    const LEAD: f32 = 0.04;
+
+    /// Walk `strides` strides of `period` s with the normative knee of
+    /// `class` (its f64 curve is the oracle), heel strike at cycle fraction
+    /// 0; `check(tick in stride, prediction)` after every sample.
+    fn walk_checking(
+        p: &mut GaitPredictor,
+        class: SpeedClass,
+        period: f32,
+        strides: usize,
+        mut check: impl FnMut(usize, Option<KneeAhead>),
+    ) {
+        let knee = class.knee();
+        let ticks = (period / TS).round() as usize;
+        for k in 0..strides * ticks {
+            let x = (k % ticks) as f64 / ticks as f64;
+            let ahead = p.update(knee.angle(x) as f32, TS, k % ticks == 0, false, LEAD);
+            check(k % ticks, ahead);
+        }
+    }
+
+    fn walk(p: &mut GaitPredictor, class: SpeedClass, period: f32, strides: usize) {
+        walk_checking(p, class, period, strides, |_, _| {});
+    }
+
+    /// One more stride of `period`: every prediction against the curve's own derivatives.
+    fn assert_predicts(p: &mut GaitPredictor, class: SpeedClass, period: f32) {
+        let knee = class.knee();
+        let peak = |i: usize| (0..1000).map(|j| knee.at(j as f64 / 1000.0, period as f64)[i].abs()).fold(0.0, f64::max);
+        let (peak_rate, peak_acc) = (peak(1), peak(2));
+        let mut checked = 0;
+        walk_checking(p, class, period, 1, |k, ahead| {
+            let x = (k as f64 * TS as f64 + LEAD as f64) / period as f64;
+            let [_, rate, acc] = knee.at(x, period as f64);
+            let a = ahead.expect("learnt");
+            // Rate within 2 % of its peak, acceleration within 5 % of its.
+            assert!((a.rate as f64 - rate).abs() < 0.02 * peak_rate, "tick {k}: rate {} vs {rate}", a.rate);
+            assert!((a.acceleration as f64 - acc).abs() < 0.05 * peak_acc, "tick {k}: acc {} vs {acc}", a.acceleration);
+            checked += 1;
+        });
+        assert_eq!(checked, (period / TS).round() as usize);
+    }
+
+    #[test]
+    fn learns_the_stride_and_predicts_its_derivatives_ahead() {
+        let mut p = GaitPredictor::new();
+        // The first heel strike starts the clock; the first stride has no
+        // period to place its samples by, so strides 2–4 are the learnt ones.
+        walk(&mut p, SpeedClass::VerySlow, 1.4, 5);
+        assert!(p.ready());
+        assert_predicts(&mut p, SpeedClass::VerySlow, 1.4);
+        // Walking faster (15 % shorter strides: the same gait; the first is
+        // placed by the old period, and its error fades by 0.7 a stride).
+        walk(&mut p, SpeedClass::VerySlow, 1.2, 12);
+        assert_predicts(&mut p, SpeedClass::VerySlow, 1.2);
+    }
+
+    #[test]
+    fn the_learnt_angle_is_the_walked_curve() {
+        let mut p = GaitPredictor::new();
+        walk(&mut p, SpeedClass::Free, 1.1, 6);
+        let knee = SpeedClass::Free.knee();
+        for i in 0..50 {
+            let x = i as f32 / 50.0;
+            let err = (p.angle_at(x) as f64 - knee.angle(x as f64)).abs();
+            assert!(err < 0.3f64.to_radians(), "x {x}: {err} rad");
+        }
+    }
+
+    #[test]
+    fn nothing_before_three_consistent_strides_and_none_after_a_stuck_gait() {
+        let mut p = GaitPredictor::new();
+        let mut seen = 0;
+        walk_checking(&mut p, SpeedClass::VerySlow, 1.4, 3, |_, a| seen += a.is_some() as u32);
+        assert_eq!(seen, 0, "three strikes are two strides, the first unplaced");
+        walk_checking(&mut p, SpeedClass::VerySlow, 1.4, 2, |_, a| seen += a.is_some() as u32);
+        assert_eq!(seen, 280, "from the third learnt stride's end on");
+        assert!(p.update(0.3, TS, false, true, LEAD).is_none());
+        assert!(p.update(0.3, TS, false, false, LEAD).is_none(), "a stuck gait drops the learnt stride");
+    }
+
+    #[test]
+    fn an_irregular_stride_or_an_overrun_stops_the_prediction() {
+        let mut p = GaitPredictor::new();
+        walk(&mut p, SpeedClass::VerySlow, 1.4, 5);
+        assert!(p.ready());
+        // A stride 40 % longer than the last: not the same gait.
+        walk(&mut p, SpeedClass::VerySlow, 1.96, 1);
+        assert!(p.update(0.3, TS, true, false, LEAD).is_none());
+        // Learnt again (the strike just seen ends a one-tick stride: two more
+        // to place the next); then no heel strike for 1.3 periods.
+        walk(&mut p, SpeedClass::VerySlow, 1.4, 5);
+        assert!(p.ready());
+        let mut last = None;
+        for _ in 0..(0.3 * 1.4 / TS) as usize {
+            last = p.update(0.3, TS, false, false, LEAD);
+        }
+        assert!(last.is_none(), "a stride running long is not predicted");
+    }
+
+    #[test]
+    fn non_finite_samples_are_bounded_out() {
+        let mut p = GaitPredictor::new();
+        walk(&mut p, SpeedClass::VerySlow, 1.4, 5);
+        // A NaN inside a stride spoils only that stride (whichever sample of
+        // LEARN_EVERY it falls on); a NaN dt counts as 0.
+        for _ in 0..LEARN_EVERY {
+            assert!(p.update(f32::NAN, TS, false, false, LEAD).is_some_and(|a| a.rate.is_finite()));
+        }
+        p.update(f32::INFINITY, f32::NAN, false, false, LEAD);
+        walk(&mut p, SpeedClass::VerySlow, 1.4, 1);
+        assert!(!p.ready());
+        // Angles far outside a knee's range are clamped to ±π.
+        let mut q = GaitPredictor::new();
+        let ticks = 280;
+        let mut last = None;
+        for k in 0..5 * ticks {
+            last = q.update(if k % 2 == 0 { 1e30 } else { -1e30 }, TS, k % ticks == 0, false, LEAD);
+        }
+        let a = last.expect("learnt");
+        // |a_h|, |b_h| ≤ 2π: Σ_h (2πh/T)² · 2√2 π ≤ 2√2 π (2πH/T)² H.
+        let bound = 2.0 * core::f32::consts::SQRT_2 * core::f32::consts::PI * (TAU / 1.4 * HARMONICS as f32).powi(2) * HARMONICS as f32;
+        assert!(a.acceleration.is_finite() && a.acceleration.abs() <= bound);
+    }
+}
