@@ -161,6 +161,11 @@ struct SimArgs {
     /// (DBC sensor frames, a simulated EPOS over CANopen) and report the bus load.
     #[arg(long)]
     bus: bool,
+    /// Gait: give every controller the mode of the true gait phase instead
+    /// of the detector's (the detector's errors out of a comparison of
+    /// designs; the detector still runs and still feeds the gait predictor).
+    #[arg(long)]
+    true_phase: bool,
     /// Also write the Markovian run of the first subject as MCAP telemetry
     /// here (channel /telemetry, JSON: what Foxglove and PlotJuggler open).
     #[arg(long)]
@@ -212,6 +217,7 @@ impl SimArgs {
         }
         setup.hip_adduction_rad = self.hip_adduction;
         setup.bus = self.bus;
+        setup.true_phase = self.true_phase;
         Ok(setup)
     }
 }

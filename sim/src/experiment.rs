@@ -164,7 +164,7 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
                 inj.first_effect_us = b.leg.drive.faulted().then_some(now_us);
             }
         }
-        if setup.experiment == Experiment::Free {
+        if setup.experiment == Experiment::Free || setup.true_phase {
             // A controller with fewer modes (the single-mode ablation) uses its last.
             inputs.mode = Some(m.mode.min(g.modes.len() - 1) as u8);
         }

@@ -52,6 +52,9 @@ pub struct Setup {
     /// rolls out of the sagittal plane (the IMUs see it; the robot's
     /// dynamics stay sagittal). 0: planar.
     pub hip_adduction_rad: f64,
+    /// Gait: the controller is given the true phase's mode (as the free
+    /// experiment gives the chain's), not the detector's.
+    pub true_phase: bool,
 }
 
 impl Setup {
@@ -78,6 +81,7 @@ impl Setup {
             delay_ticks: None,
             human_inertia: true,
             hip_adduction_rad: 0.0,
+            true_phase: false,
         }
     }
 }
