@@ -313,6 +313,71 @@ mod tests {
     }
 
     #[test]
+    fn a_stride_longer_than_the_learnt_one_wraps_onto_the_next() {
+        // 10 % longer: past the learnt period the prediction reads the
+        // cycle's start again, within the curve's peaks.
+        let knee = SpeedClass::VerySlow.knee();
+        let peak = |i: usize| (0..1000).map(|j| knee.at(j as f64 / 1000.0, 1.4)[i].abs()).fold(0.0, f64::max);
+        let mut q = GaitPredictor::new();
+        walk(&mut q, SpeedClass::VerySlow, 1.4, 5);
+        let mut beyond = 0;
+        walk_checking(&mut q, SpeedClass::VerySlow, 1.54, 1, |k, a| {
+            if k as f32 * TS + LEAD > 1.4 {
+                let a = a.expect("within the overrun");
+                assert!(a.rate.abs() as f64 <= 1.05 * peak(1) && a.acceleration.abs() as f64 <= 1.05 * peak(2), "tick {k}: {a:?}");
+                beyond += 1;
+            }
+        });
+        assert!(beyond > 20);
+    }
+
+    #[test]
+    fn the_tables_hold_the_learnt_series_at_their_points() {
+        // The series' own derivatives in f64 at i / TABLE (oracle), against
+        // the i16 tables: within 1e-4 of each peak (the scale fits the
+        // bound: not saturated, not wasting the i16's range).
+        let mut p = GaitPredictor::new();
+        walk(&mut p, SpeedClass::Free, 1.1, 5);
+        let w = 2.0 * core::f64::consts::PI / p.period_s as f64;
+        let series = |x: f64| {
+            let (mut rate, mut acc) = (0.0, 0.0);
+            for h in 1..=HARMONICS {
+                let (a, b) = (p.learnt[2 * h - 1] as f64, p.learnt[2 * h] as f64);
+                let (wh, th) = (w * h as f64, 2.0 * core::f64::consts::PI * h as f64 * x);
+                rate += wh * (b * th.cos() - a * th.sin());
+                acc -= wh * wh * (a * th.cos() + b * th.sin());
+            }
+            [rate, acc]
+        };
+        let exact: [[f64; 2]; TABLE] = core::array::from_fn(|i| series(i as f64 / TABLE as f64));
+        for k in 0..2 {
+            let peak = exact.iter().map(|e| e[k].abs()).fold(0.0, f64::max);
+            let largest = p.table.iter().map(|t| t[k].unsigned_abs()).max().unwrap();
+            assert!(largest < i16::MAX as u16 && largest > i16::MAX as u16 / 4, "table {k} uses {largest} of the i16's range");
+            for (i, e) in exact.iter().enumerate() {
+                let held = p.table[i][k] as f64 * p.scale[k] as f64;
+                assert!((held - e[k]).abs() < 1e-4 * peak, "table {k}, point {i}: {held} vs {}", e[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn quantise_rounds_to_the_nearest_and_saturates() {
+        assert_eq!((quantise(2.6, 1.0), quantise(-2.6, 1.0), quantise(2.4, 1.0), quantise(-2.4, 1.0)), (3, -3, 2, -2));
+        assert_eq!((quantise(1e9, 1.0), quantise(-1e9, 1.0)), (i16::MAX, i16::MIN));
+    }
+
+    #[test]
+    fn a_negative_or_nan_interval_counts_as_none() {
+        let mut p = GaitPredictor::new();
+        walk(&mut p, SpeedClass::VerySlow, 1.4, 5);
+        let (mut a, mut b) = (p, p);
+        assert_eq!(a.update(0.3, -0.5, false, false, LEAD), b.update(0.3, 0.0, false, false, LEAD));
+        assert_eq!(a.update(0.3, f32::NAN, false, false, LEAD), b.update(0.3, 0.0, false, false, LEAD));
+        assert_eq!(a, b, "the clock never runs back");
+    }
+
+    #[test]
     fn the_learnt_angle_is_the_walked_curve() {
         let mut p = GaitPredictor::new();
         walk(&mut p, SpeedClass::Free, 1.1, 6);
