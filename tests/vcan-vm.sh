@@ -100,8 +100,22 @@ echo "VM: vcan0 up"
 # The operator: arms once every leg has printed `ready` (the drive configured,
 # the sensors fresh, the estimator settled: estimator.settle_s), then stays on
 # exo-run's stdin until exo-run prints its result line.
-wait_for() { while ! grep -q "$2" "$1"; do sleep 0.2; done; }
-operator() { while [ "$(grep -c ': ready' "$1")" -lt "$2" ]; do sleep 0.2; done; echo arm; wait_for "$1" 'exo-run: result'; }
+# Each wait gives up after 60 s with what the log holds (a leg that stops
+# before running must fail the test with its reason, not hang the VM).
+wait_for() {
+  n=0
+  while ! grep -q "$2" "$1"; do
+    sleep 0.2; n=$((n + 1))
+    if [ $n -ge 300 ]; then echo "VM: gave up waiting for '$2' in $1:"; cat "$1"; return 1; fi
+  done
+}
+operator() {
+  n=0
+  while [ "$(grep -c ': ready' "$1")" -lt "$2" ]; do
+    sleep 0.2; n=$((n + 1)); [ $n -lt 300 ] || return 1
+  done
+  echo arm; wait_for "$1" 'exo-run: result'
+}
 trust="--trusted-key /data/vm.key.pub"
 # 0. The unsigned artifact, with a trusted key configured: refused before any bus traffic.
 exo-run /data/paper-physical.gains --iface vcan0 $trust --seconds 1 > /tmp/run0.txt 2>&1 < /dev/null
