@@ -12,7 +12,8 @@
 Checks: the channels are /telemetry (exo.Telemetry) and, if CAN was logged,
 /can (exo.CanFrame), JSON encoded; the summary's message counts match the
 messages read; log times never go back and equal each message's t_s; each leg
-has one telemetry message per tick, `--period-s` apart; every leg named is
+has one telemetry message per tick, the median step `--period-s` (exo-run skips
+deadlines already past after an overrun); every leg named is
 present; telemetry values are finite; CAN ids are 11-bit and data is at most
 8 bytes of hex; with --candump, the /can frames are the candump log's frames,
 in the same order.
@@ -112,12 +113,18 @@ def main():
     for leg, ts in ticks.items():
         if len(ts) < 2:
             fail(f"leg {leg}: {len(ts)} telemetry messages")
-        steps = [b - a for a, b in zip(ts, ts[1:])]
-        # exo-run's clock: ticks land on their deadline ± jitter, and a late
-        # tick is followed by an early one; the mean step is the period.
-        mean = (ts[-1] - ts[0]) / (len(ts) - 1)
-        if abs(mean - args.period_s) > 0.02 * args.period_s or min(steps) <= 0:
-            fail(f"leg {leg}: mean step {mean * 1e3:.3f} ms (min {min(steps) * 1e3:.3f} ms), period {args.period_s * 1e3} ms")
+        steps = sorted(b - a for a, b in zip(ts, ts[1:]))
+        # exo-run's clock: ticks land on their absolute deadline ± jitter (a
+        # late tick is followed by an early one), and after an overrun the
+        # deadlines already past are skipped (its result line counts the
+        # overruns): most steps are one period, some whole periods more. The
+        # median step is the period.
+        median = steps[len(steps) // 2]
+        if abs(median - args.period_s) > 0.02 * args.period_s or steps[0] <= 0:
+            fail(f"leg {leg}: median step {median * 1e3:.3f} ms (min {steps[0] * 1e3:.3f} ms), period {args.period_s * 1e3} ms")
+        skipped = sum(1 for x in steps if x > 1.5 * args.period_s)
+        if skipped:
+            print(f"mcap_check: leg {leg}: {skipped} steps over 1.5 periods (deadlines skipped after overruns)")
     if args.candump:
         dump = candump_frames(args.candump)
         if frames != dump:
