@@ -21,6 +21,16 @@ fn load(name: &str) -> Subject {
 /// The periodic steady state `y = C x` of `x⁺ = A x + E w` for an input
 /// of period `w.len()` samples: `Y_h = C (z_h I − A)⁻¹ E W_h`,
 /// `z_h = e^{2πi h / N}`, through a real `2n` system per frequency.
+/// `f(synthesis, reduced closed loops, reduced gains)` of the design's shipped f32 gains.
+fn with_shipped_loops<R>(s: &Subject, d: &design::Design, f: impl FnOnce(&Synthesis, &[Mat], &[Mat]) -> R) -> R {
+    let an = &d.analysis;
+    let syn = Synthesis::new(s, an).unwrap();
+    let kept = &an.split.kept;
+    let k: Vec<Mat> = d.k_f32.iter().map(|k| Mat::from_fn(1, kept.len(), |_, c| k[kept[c]] as f64)).collect();
+    let closed = syn.closed_loops(&k);
+    f(&syn, &closed, &k)
+}
+
 fn periodic_output(a: &Mat, e: &Mat, c: &Mat, w: &[[f64; 2]]) -> Vec<f64> {
     let (n, big_n) = (a.rows(), w.len());
     let mut y = vec![0.0; big_n];
@@ -67,11 +77,8 @@ fn the_gait_peaks_equal_the_loops_periodic_steady_state() {
     s.human.b_h = vec![2.0; 5];
     let d = design::compile(&s).unwrap();
     let an = &d.analysis;
-    let syn = Synthesis::new(&s, an).unwrap();
     let kept = &an.split.kept;
-    let k: Vec<Mat> = d.k_f32.iter().map(|k| Mat::from_fn(1, kept.len(), |_, c| k[kept[c]] as f64)).collect();
-    let closed = syn.closed_loops(&k);
-    let env = envelope::nominal(&syn, &closed, &k);
+    let (env, closed, k) = with_shipped_loops(&s, &d, |syn, closed, k| (envelope::nominal(syn, closed, k), closed.to_vec(), k.to_vec()));
 
     let (ts, period) = (s.model.ts_s, s.gait_demand.stride_s as f64);
     let ticks = (period / ts).round() as usize;
@@ -134,13 +141,9 @@ fn the_last_two_strides_agree() {
     // changes none by more than 0.1 %.
     let s = load("paper-physical.toml");
     let d = design::compile(&s).unwrap();
-    let an = &d.analysis;
-    let syn = Synthesis::new(&s, an).unwrap();
-    let kept = &an.split.kept;
-    let k: Vec<Mat> = d.k_f32.iter().map(|k| Mat::from_fn(1, kept.len(), |_, c| k[kept[c]] as f64)).collect();
-    let closed = syn.closed_loops(&k);
-    let once = envelope::nominal(&syn, &closed, &k);
-    let more = envelope::nominal_over(&syn, &closed, &k, envelope::STRIDES + 1);
+    let (once, more) = with_shipped_loops(&s, &d, |syn, closed, k| {
+        (envelope::nominal(syn, closed, k), envelope::nominal_over(syn, closed, k, envelope::STRIDES + 1))
+    });
     for (a, b) in once.rows.iter().zip(&more.rows) {
         assert!((a.gait_peak - b.gait_peak).abs() <= 1e-3 * b.gait_peak, "{}: {} vs {}", a.quantity, a.gait_peak, b.gait_peak);
     }
