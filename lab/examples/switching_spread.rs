@@ -21,11 +21,6 @@ fn spread(values: &[f64], s: f64) -> Vec<f64> {
     values.iter().map(|v| mean * (v / mean).powf(s)).collect()
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn main() {
     let Some(path) = std::env::args().nth(1) else {
         eprintln!("usage: switching_spread SUBJECT.toml [SECONDS]");
@@ -77,8 +72,8 @@ fn main() {
                     .collect();
                 handles.into_iter().map(|h| h.join().expect("a run panicked")).collect()
             });
-            let five = median(runs.iter().map(|r| r.0).collect());
-            let one = median(runs.iter().map(|r| r.1).collect());
+            let five = exo_lab::simulate::quantiles(runs.iter().map(|r| r.0).collect())[1];
+            let one = exo_lab::simulate::quantiles(runs.iter().map(|r| r.1).collect())[1];
             let stops: u32 = runs.iter().map(|r| r.2).sum();
             cells.push(format!("{five:5.2} / {one:5.2} ({:+3.0} %), {stops}", 100.0 * (one / five - 1.0)));
         }

@@ -173,7 +173,8 @@ fn phase_rows(m: &Metrics, names: &[String]) -> Vec<PhaseRow> {
         .collect()
 }
 
-fn quantiles(mut v: Vec<f64>) -> [f64; 3] {
+/// The 5th, 50th and 95th percentiles (nearest rank).
+pub fn quantiles(mut v: Vec<f64>) -> [f64; 3] {
     v.sort_by(f64::total_cmp);
     let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
     [at(0.05), at(0.5), at(0.95)]

@@ -75,7 +75,7 @@ pub struct GaitOutput {
 const AVERAGE_WEIGHT: f32 = 0.25;
 /// Accepted stride periods and swing durations [s]; outside: a missed or
 /// spurious event, not a stride.
-const STRIDE_RANGE_S: (f32, f32) = (0.6, 3.0);
+pub(crate) const STRIDE_RANGE_S: (f32, f32) = (0.6, 3.0);
 const SWING_RANGE_S: (f32, f32) = (0.2, 1.5);
 
 /// The gait-phase detector of one leg.

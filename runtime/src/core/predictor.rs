@@ -18,6 +18,8 @@
 //! stride or a stride that runs long.
 
 use crate::core::fastmath::sin_cos;
+// Stride periods accepted [s]: the gait detector's own range.
+use crate::core::gait::STRIDE_RANGE_S;
 
 /// Harmonics of the learnt curve.
 pub const HARMONICS: usize = 8;
@@ -41,8 +43,6 @@ pub const STRIDES_TO_TRUST: u8 = 3;
 /// that is still the same gait (a stride's samples are placed on the cycle
 /// by the previous period).
 const PERIOD_CHANGE: f32 = 0.2;
-/// Stride periods accepted [s] (the gait detector's own range).
-const STRIDE_RANGE_S: (f32, f32) = (0.6, 3.0);
 /// A stride that has run this fraction beyond the learnt period is not the
 /// learnt gait any more: no prediction until it ends.
 const OVERRUN: f32 = 1.2;
