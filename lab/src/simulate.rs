@@ -62,6 +62,10 @@ pub fn lineup(gains: &CheckedGains, subject: Option<&Subject>, notes: &mut Vec<S
             actuation: Actuation::Runtime(ControllerKind::Pid),
         },
     ];
+    match admittance(gains, &ADMITTANCE) {
+        Ok(e) => out.push(e),
+        Err(e) => notes.push(e),
+    }
     match subject {
         Some(s) => {
             for (name, about, variant) in ablations(s) {
@@ -93,6 +97,39 @@ pub fn lineup(gains: &CheckedGains, subject: Option<&Subject>, notes: &mut Vec<S
         actuation: Actuation::MotorOff,
     });
     out
+}
+
+/// An admittance (velocity) outer loop's settings (#12's ablation): what
+/// fraction of the wearer's knee rate is commanded, and a factor on the
+/// artifact's PID gains, which close the τ_i loop around it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdmittanceTuning {
+    pub velocity_feedforward: f32,
+    pub feedback_scale: f32,
+}
+
+/// Tuned for `gains/paper-physical.gains` by `lab/examples/admittance_search.rs`
+/// (seeds 1–8, 30 s, at the actuator's delay and one tick more: in-sample
+/// there); other artifacts run it untuned.
+pub const ADMITTANCE: AdmittanceTuning = AdmittanceTuning { velocity_feedforward: 0.45, feedback_scale: 1.2 };
+
+/// The admittance loop on `gains`' world and PID, as a controller of the
+/// comparison; an error names the rule the scaled PID gains break.
+pub fn admittance(gains: &CheckedGains, t: &AdmittanceTuning) -> Result<Entry, String> {
+    let mut g = gains.clone().into_inner();
+    g.pid.kp *= t.feedback_scale;
+    g.pid.ki *= t.feedback_scale;
+    g.pid.kd *= t.feedback_scale;
+    let g = CheckedGains::new(g).map_err(|e| format!("admittance: not run, its settings break a rule: {e}"))?;
+    Ok(Entry {
+        name: "admittance",
+        about: format!(
+            "velocity outer loop: {} × the wearer's knee rate commanded, the PID on τ_i × {} on top",
+            t.velocity_feedforward, t.feedback_scale
+        ),
+        gains: g,
+        actuation: Actuation::Runtime(ControllerKind::Admittance { velocity_feedforward: t.velocity_feedforward }),
+    })
 }
 
 /// The ablation designs: the same file with one ingredient taken away.

@@ -14,7 +14,7 @@ use exo_runtime::core::tick::Leg;
 use exo_runtime::CheckedGains;
 
 /// What drives the motor.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Actuation {
     /// The runtime with this controller.
     Runtime(ControllerKind),

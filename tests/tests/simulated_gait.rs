@@ -69,6 +69,28 @@ fn the_gait_predictors_feed_forward_lowers_the_interaction_torque() {
 }
 
 #[test]
+fn the_admittance_loops_knee_rate_lowers_the_pids_interaction_torque() {
+    // #12's admittance ablation: the PID's τ_i feedback around a fraction of
+    // the wearer's knee rate, against the same feedback without it. A wrong
+    // sign, unit (link vs motor rad/s) or wiring of the rate leaves τ_i as
+    // the PID's or raises it; a fraction near 1 runs away (a positive loop).
+    // Measured (30 s, seed 1): 1.27 Nm with the knee rate, 2.26 without;
+    // planted, a flipped sign gave 3.64 and the rate left in link units 2.25.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.gains");
+    let g = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
+    let setup = Setup::new(Experiment::Gait, 30.0, 1);
+    let tuned = exo_lab::simulate::ADMITTANCE;
+    let with = exo_lab::simulate::admittance(&g, &tuned).unwrap();
+    let without = exo_lab::simulate::admittance(&g, &exo_lab::simulate::AdmittanceTuning { velocity_feedforward: 0.0, ..tuned }).unwrap();
+    let a = run(&g, &with.gains, &setup, with.actuation);
+    let b = run(&g, &without.gains, &setup, without.actuation);
+    assert!(a.stop.is_none() && b.stop.is_none(), "{:?} {:?}", a.stop, b.stop);
+    let (rms_a, rms_b) = (a.metrics.tau_i.rms(), b.metrics.tau_i.rms());
+    println!("τ_i RMS with the knee rate {rms_a:.3}, without {rms_b:.3}");
+    assert!(rms_a < 0.8 * rms_b, "with the knee rate {rms_a:.3} Nm, without {rms_b:.3}");
+}
+
+#[test]
 fn free_movements_with_the_chain_given_to_the_controller() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical-free.gains");
     let g = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();

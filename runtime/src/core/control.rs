@@ -121,10 +121,20 @@ impl CommandLimits {
 }
 
 /// Which controller runs (selected at start).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ControllerKind {
     Markovian,
     Pid,
+    /// An admittance (velocity) outer loop on the drive's velocity loop: a
+    /// fraction `velocity_feedforward` (0–1) of the wearer's knee rate (the
+    /// estimator's φ̇_h) commanded as the link's velocity, with the PID's τ_i
+    /// feedback on top (the gait predictor's rate instead did worse: #12's
+    /// note). #12's ablation, run in simulation only; the paper's
+    /// cascade commands a torque instead. A fraction near 1 is a positive
+    /// loop: the robot's motion is part of the knee rate it follows.
+    Admittance {
+        velocity_feedforward: f32,
+    },
 }
 
 /// Per-leg controller state.
@@ -247,7 +257,10 @@ impl Controller {
                     -o.interaction_gain * feedback + o.link_feedforward * link - o.gravity_feedforward * hanging + predicted;
                 self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &limits)
             }
-            ControllerKind::Pid => self.pid(g, m, dtau_i, &limits),
+            ControllerKind::Pid => self.pid(g, m, dtau_i, 0.0, &limits),
+            ControllerKind::Admittance { velocity_feedforward } => {
+                self.pid(g, m, dtau_i, velocity_feedforward * g.robot.n_r * m.dphi_h, &limits)
+            }
         }
     }
 
@@ -322,10 +335,13 @@ impl Controller {
         ControlOutput { command, unlimited, tau_r_desired, dtau_i, x, limited }
     }
 
-    fn pid(&mut self, g: &CheckedGains, m: &Measured, dtau_i: f32, limits: &CommandLimits) -> ControlOutput {
+    /// The PID on τ_i around a motor velocity `feedforward` [rad/s] (0: the
+    /// baseline; a non-finite one adds nothing).
+    fn pid(&mut self, g: &CheckedGains, m: &Measured, dtau_i: f32, feedforward: f32, limits: &CommandLimits) -> ControlOutput {
         // τ_i > 0: the robot pushes the human forward (φ_r ahead), so slow it down.
         let p = &g.pid;
-        let unlimited = -(p.kp * m.tau_i + p.ki * self.integral + p.kd * dtau_i);
+        let feedforward = if feedforward.is_finite() { feedforward } else { 0.0 };
+        let unlimited = feedforward - (p.kp * m.tau_i + p.ki * self.integral + p.kd * dtau_i);
         let command = limits.apply(unlimited, self.last_command);
         let limited = command != unlimited;
         let step = g.ts_s * m.tau_i;
@@ -500,6 +516,27 @@ mod tests {
         assert!(o.command < 0.0, "τ_i > 0 (robot ahead) must slow the motor: {}", o.command);
         let mut c = Controller::new(ControllerKind::Pid);
         assert!(c.step(&g, 0, &Measured { tau_i: -2.0, ..at_rest() }).command > 0.0);
+    }
+
+    #[test]
+    fn admittance_commands_the_knee_rate_around_the_pid() {
+        // The PID's command on the same measurements, plus f N_r times the
+        // estimator's knee rate (a prediction, if any, is not used); a
+        // non-finite rate adds nothing.
+        let g = paper();
+        let f = 0.4;
+        let ahead = Some(KneeAhead { rate: 0.3, acceleration: 5.0 });
+        for (knee_ahead, dphi_h, rate) in [(ahead, -0.1, -0.1), (None, 0.2, 0.2), (None, f32::NAN, 0.0), (ahead, f32::INFINITY, 0.0)] {
+            let mut pid = Controller::new(ControllerKind::Pid);
+            let mut adm = Controller::new(ControllerKind::Admittance { velocity_feedforward: f });
+            for k in 0..5 {
+                let m = Measured { tau_i: 0.01 * k as f32, dphi_h, knee_ahead, ..at_rest() };
+                let (p, a) = (pid.step(&g, 0, &m), adm.step(&g, 0, &m));
+                assert!(!p.limited && !a.limited, "tick {k}: a limit would hide the sum");
+                let expected = p.command + f * g.robot.n_r * rate;
+                assert!((a.command - expected).abs() <= 1e-4 * (1.0 + expected.abs()), "tick {k}: {} vs {expected}", a.command);
+            }
+        }
     }
 
     #[test]
