@@ -20,7 +20,7 @@ echo "== firmware: host tests of its logic (recording, telemetry framing)"
 cargo test -q -p exo-firmware
 echo "== firmware: the STM32G474 image (embassy, FDCAN, gains partition, watchdog)"
 cargo build --release -q -p exo-firmware-stm32g4 --target $T
-size=$(command -v arm-none-eabi-size || true)
+size=$(command -v arm-none-eabi-size || command -v llvm-size || true)
 if [ -n "$size" ]; then
   $size target/$T/release/exo-firmware-stm32g4 | awk 'NR==2 {printf "stm32g4: flash=%d ram=%d (text %d, data %d, bss %d)\n", $1+$2, $2+$3, $1, $2, $3}'
 fi
