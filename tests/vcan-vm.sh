@@ -126,6 +126,9 @@ sed 's/^/run0: /' /tmp/run0.txt
 # 1. A closed loop, ended by SIGINT 4 s after arming.
 exo-nodes /data/paper-physical.signed.gains --iface vcan0 --seconds 22 --mcap /tmp/nodes1.mcap > /tmp/nodes1.txt 2>&1 &
 nodes=$!
+# The drive is powered before the controller starts, as on a real robot: a
+# boot-up frame after exo-run's start is a drive that restarted (latched).
+wait_for /tmp/nodes1.txt 'exo-nodes: '
 : > /tmp/run1.txt
 operator /tmp/run1.txt 1 | exo-run /data/paper-physical.signed.gains $trust --iface vcan0 --candump /tmp/run1.log --telemetry /tmp/run1.csv --mcap /tmp/run1.mcap > /tmp/run1.txt 2>&1 &
 run=$!
@@ -144,6 +147,7 @@ exo-nodes /data/paper-physical.signed.gains --iface vcan0 --seconds 19 --seed 1 
 left=$!
 exo-nodes /data/paper-physical.signed.gains --iface vcan1 --seconds 19 --seed 2 --bus-off-at 16 > /tmp/nodes2r.txt 2>&1 &
 right=$!
+wait_for /tmp/nodes2l.txt 'exo-nodes: ' && wait_for /tmp/nodes2r.txt 'exo-nodes: '
 : > /tmp/run2.txt
 operator /tmp/run2.txt 2 | exo-run /data/paper-physical.signed.gains $trust --iface vcan0 --iface vcan1 --seconds 18 > /tmp/run2.txt 2>&1
 echo "VM: run2 exit $?"
@@ -155,13 +159,18 @@ EOF
 chmod +x "$rd/init"
 (cd "$rd" && find . | cpio -o -H newc --quiet | gzip -1) > "$work/initramfs.cpio.gz"
 
-# Plain emulation (TCG): the whole run takes about 100 s (each run
+# Plain emulation (TCG): the whole run takes about 60 s (each run
 # waits estimator.settle_s before the legs are ready). KVM would give
 # better timing figures but hangs at boot on this machine's nested
 # virtualisation, so the loop-jitter figures here are an emulated CPU's.
+# One vCPU: on this 2-core machine two (multi-threaded TCG, beside QEMU's
+# I/O thread) stalled exo-run for 30-50 ms at a time (2026-12-20: 4 of 4
+# runs stopped on a stale IMU, 300-1200 overruns); one vCPU gave 4 of 4
+# passes with 1-8 overruns, late max 9-21 ms. Icount (-icount) would
+# decouple the guest's clock from the host's, but boots too slowly here.
 echo "vcan-vm: booting $kpkg in qemu" >&2
 start=$(date +%s)
-timeout 240 qemu-system-x86_64 -accel tcg -m 512 -smp 2 -nographic -no-reboot \
+timeout 240 qemu-system-x86_64 -accel tcg -m 512 -smp 1 -nographic -no-reboot \
   -kernel "$work/kernel/boot/vmlinuz-$kver" -initrd "$work/initramfs.cpio.gz" \
   -append "console=ttyS0 quiet loglevel=3 panic=-1 edd=off" > "$work/console.txt" 2>&1 || true
 echo "vcan-vm: VM ran $(($(date +%s) - start)) s" >&2
