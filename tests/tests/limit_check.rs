@@ -18,9 +18,6 @@ fn load(name: &str) -> Subject {
     Subject::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains").join(name)).unwrap()
 }
 
-/// The periodic steady state `y = C x` of `x⁺ = A x + E w` for an input
-/// of period `w.len()` samples: `Y_h = C (z_h I − A)⁻¹ E W_h`,
-/// `z_h = e^{2πi h / N}`, through a real `2n` system per frequency.
 /// `f(synthesis, reduced closed loops, reduced gains)` of the design's shipped f32 gains.
 fn with_shipped_loops<R>(s: &Subject, d: &design::Design, f: impl FnOnce(&Synthesis, &[Mat], &[Mat]) -> R) -> R {
     let an = &d.analysis;
@@ -31,6 +28,9 @@ fn with_shipped_loops<R>(s: &Subject, d: &design::Design, f: impl FnOnce(&Synthe
     f(&syn, &closed, &k)
 }
 
+/// The periodic steady state `y = C x` of `x⁺ = A x + E w` for an input
+/// of period `w.len()` samples: `Y_h = C (z_h I − A)⁻¹ E W_h`,
+/// `z_h = e^{2πi h / N}`, through a real `2n` system per frequency.
 fn periodic_output(a: &Mat, e: &Mat, c: &Mat, w: &[[f64; 2]]) -> Vec<f64> {
     let (n, big_n) = (a.rows(), w.len());
     let mut y = vec![0.0; big_n];
