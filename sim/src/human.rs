@@ -22,7 +22,7 @@ mod tests {
     use std::path::Path;
 
     #[test]
-    fn the_curves_reproduce_the_tabulated_means_of_every_class() {
+    fn the_curves_and_spreads_reproduce_the_tabulated_means_and_sds_of_every_class() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/gait-normative/schwartz2008_sagittal.csv");
         let Ok(text) = std::fs::read_to_string(&path) else {
             assert!(
@@ -44,6 +44,21 @@ mod tests {
                 let worst = rows.iter().map(|f| (curve.angle(f[0] / 100.0).to_degrees() - f[col]).abs()).fold(0.0, f64::max);
                 assert!(worst < tolerance, "{joint} {}: {worst}°", class.name());
             }
+            // The between-subject spread: the knee's SD averaged over the
+            // cycle (the 100 % sample is the 0 % one again) over the range of its mean.
+            let column = |name: String| header.iter().position(|h| *h == name).unwrap();
+            let (mean, sd) = (column(format!("knee_flex_{}_mean_deg", class.name())), column(format!("knee_flex_{}_sd_deg", class.name())));
+            let cycle = &rows[..rows.len() - 1];
+            let sd_mean = cycle.iter().map(|f| f[sd]).sum::<f64>() / cycle.len() as f64;
+            let range =
+                rows.iter().map(|f| f[mean]).fold(f64::NEG_INFINITY, f64::max) - rows.iter().map(|f| f[mean]).fold(f64::INFINITY, f64::min);
+            assert!(
+                (class.knee_spread() - sd_mean / range).abs() < 5e-5,
+                "{}: spread {} vs {}",
+                class.name(),
+                class.knee_spread(),
+                sd_mean / range
+            );
         }
     }
 

@@ -39,12 +39,17 @@ fn stages(c: &mut Criterion, name: &str) {
     g.bench_function("proof: MSS radius", |b| b.iter(|| spectral::mss_radius(black_box(&closed), &syn.chain)));
     g.bench_function("proof: coupled Lyapunov SDP", |b| b.iter(|| lmi::certify(black_box(&closed), &syn.chain, None, &scale).unwrap()));
     g.bench_function("proof: robust S-procedure SDP", |b| b.iter(|| syn.robust_certificate(black_box(&sol.k), &scale).unwrap()));
-    g.bench_function("limit check (the declared gait)", |b| b.iter(|| exo_synth::envelope::nominal(&syn, black_box(&closed), &sol.k)));
+    g.bench_function("limit check (the declared gait, peak-to-peak certificate)", |b| {
+        b.iter(|| exo_synth::envelope::nominal(&syn, black_box(&closed), &sol.k))
+    });
     g.bench_function("total build (mu fixed)", |b| b.iter(|| design::compile(black_box(&s)).unwrap()));
     // The μ search of the robust regulator (Algorithm 3), as `mu = "auto"`.
     let mut auto = s.clone();
     auto.robust.method = exo_runtime::core::settings::Method::Rlqr;
     auto.robust.mu = exo_synth::params::MuSetting::Word(exo_synth::params::MuWord::Auto);
+    // The μ the search picks for paper-physical asks 73 Nm of τ_r on the
+    // declared gait, so the limit check refuses it; this measures the search.
+    auto.actuator.simulation_only = true;
     g.sample_size(10).measurement_time(Duration::from_secs(15));
     g.bench_function("total build (mu = auto)", |b| b.iter(|| design::compile(black_box(&auto)).unwrap()));
     g.finish();

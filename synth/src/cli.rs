@@ -146,6 +146,9 @@ pub fn build(file: &Path, out_path: Option<&Path>, sign: Option<&Path>, quiet: b
     if !quiet {
         out.text(&report::proof_report(&d, false));
     }
+    if let Some(w) = d.limits.warning() {
+        out.line(&format!("warning: {}: {w}", file.display()));
+    }
     let signed = key.as_ref().map_or(String::from("unsigned"), |k| format!("signed by {}", hex(&k.public_key())));
     out.line(&format!("wrote {} ({} bytes, {signed})", target.display(), bytes.len()));
     Ok(0)

@@ -3,7 +3,9 @@
 //! limits. Its time-domain run from rest is held against the exact
 //! periodic steady state of the same loop computed in the frequency domain
 //! (the DFT of one stride's input times the loop's frequency response, on
-//! a subject whose modes are equal, so the loop is time-invariant); a
+//! a subject whose modes are equal, so the loop is time-invariant); its
+//! peak-to-peak tolerance of deviations from the gait is held against the
+//! ℓ1 norm of the same loop's impulse response, simulated forwards; a
 //! limit below the gait's peak refuses the build, naming the quantity.
 
 use exo_synth::dense::{self, Mat};
@@ -69,6 +71,21 @@ fn periodic_output(a: &Mat, e: &Mat, c: &Mat, w: &[[f64; 2]]) -> Vec<f64> {
     y
 }
 
+/// `Σ_k |c x_k|` for `x⁺ = A x + e l₂`, `l₂⁺ = p l₂ + (1 − p) l₁`,
+/// `l₁⁺ = p l₁ + (1 − p) ν`, after a unit impulse `ν_0 = 1`, from rest,
+/// until the response is gone.
+fn l1_norm(a: &Mat, e: &Mat, c: &Mat, p: f64) -> f64 {
+    let mut x = Mat::zeros(a.rows(), 1);
+    let (mut l1, mut l2) = (1.0 - p, 0.0);
+    let mut sum = 0.0;
+    for _ in 0..20_000 {
+        sum += c.matmul(&x)[(0, 0)].abs();
+        x = &a.matmul(&x) + &e.scale(l2);
+        (l1, l2) = (p * l1, p * l2 + (1.0 - p) * l1);
+    }
+    sum
+}
+
 #[test]
 fn the_gait_peaks_equal_the_loops_periodic_steady_state() {
     // Equal modes: the Markov jump loop is one linear loop, whatever the phase.
@@ -97,11 +114,29 @@ fn the_gait_peaks_equal_the_loops_periodic_steady_state() {
     speed[(0, position(3))] = r.n_r;
     let mut torque = Mat::zeros(1, kept.len());
     torque[(0, position(1))] = 1.0;
+    // The deviation's filter: two lags at the stride's 8th harmonic.
+    let pole = (-2.0 * PI * 8.0 / period * ts).exp();
+    let input_peaks = [0, 1].map(|j| w.iter().fold(0.0f64, |m, v| m.max(v[j].abs())));
     for (row, c) in [(0, &k[0]), (1, &speed), (2, &torque)] {
         let y = periodic_output(&closed[0], &e, c, &w);
         let oracle = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let got = env.rows[row].gait_peak;
-        assert!((got - oracle).abs() <= 1e-3 * oracle, "{}: {got} against the steady state's {oracle}", env.rows[row].quantity);
+        let r = &env.rows[row];
+        assert!((r.gait_peak - oracle).abs() <= 1e-3 * oracle, "{}: {} against the steady state's {oracle}", r.quantity, r.gait_peak);
+        // The same gait, larger: linear, so the limit over the peak.
+        let scaling = (r.limit / oracle - 1.0).min(envelope::CAP);
+        assert!((r.tolerated_scaling - scaling).abs() <= 1e-4, "{}: scaling {} against {scaling}", r.quantity, r.tolerated_scaling);
+        // Any deviation ν through the filter, |ν_j| ≤ W_j: the worst output
+        // deviation is Σ_j W_j Σ_k |h_j(k)|, h_j the impulse response from ν_j,
+        // here simulated forwards.
+        let gain: f64 =
+            (0..2).map(|j| input_peaks[j] * l1_norm(&closed[0], &e.select(&(0..kept.len()).collect::<Vec<_>>(), &[j]), c, pole)).sum();
+        let deviation = y.iter().map(|v| (r.limit - v.abs()) / gain).fold(f64::INFINITY, f64::min).min(envelope::CAP);
+        assert!(
+            (r.tolerated_deviation - deviation).abs() <= 1e-4,
+            "{}: deviation {} against the impulse response's {deviation}",
+            r.quantity,
+            r.tolerated_deviation
+        );
     }
     // Not a trivial agreement: the loop's command is not the feasibility
     // check's ideal (τ_i = 0) motor speed.

@@ -17,12 +17,15 @@
 
 use serde::{Deserialize, Serialize};
 
+/// The harmonics of the stride each curve keeps.
+pub const HARMONICS: usize = 8;
+
 /// A periodic joint angle: `mean + Σ_h a_h cos(2πhx) + b_h sin(2πhx)` [deg]
-/// over the cycle fraction `x`.
+/// over the cycle fraction `x`, `h` = 1 … [`HARMONICS`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Curve {
     pub mean_deg: f64,
-    pub harmonics_deg: [(f64, f64); 8],
+    pub harmonics_deg: [(f64, f64); HARMONICS],
 }
 
 const TAU: f64 = 2.0 * core::f64::consts::PI;
@@ -139,6 +142,18 @@ impl SpeedClass {
     /// The class's dimensionless speed v/√(gL).
     pub fn dimensionless_speed(self) -> f64 {
         [0.172, 0.290, 0.429, 0.560, 0.694][self as usize]
+    }
+
+    /// The between-subject spread of the class's knee: the standard
+    /// deviation of knee flexion, averaged over the cycle, over the range of
+    /// the class mean (Schwartz 2008, `knee_flex_*_sd_deg` and `*_mean_deg`:
+    /// VerySlow 8.95° / 39.87°, Slow 6.91° / 51.62°, Free 6.33° / 55.11°,
+    /// Fast 7.02° / 56.96°, VeryFast 8.65° / 61.30°; `sim/src/human.rs`
+    /// recomputes them when the data is present). A wearer one standard
+    /// deviation from the class mean differs from it by about this fraction
+    /// of its motion.
+    pub fn knee_spread(self) -> f64 {
+        [0.2245, 0.1339, 0.1149, 0.1233, 0.1412][self as usize]
     }
 
     /// The column name of the class in Schwartz 2008's tables.
