@@ -47,8 +47,9 @@ fn stages(c: &mut Criterion, name: &str) {
     let mut auto = s.clone();
     auto.robust.method = exo_runtime::core::settings::Method::Rlqr;
     auto.robust.mu = exo_synth::params::MuSetting::Word(exo_synth::params::MuWord::Auto);
-    // The μ the search picks for paper-physical asks 73 Nm of τ_r on the
-    // declared gait, so the limit check refuses it; this measures the search.
+    // Every μ the search certifies for paper-physical asks more τ_r and
+    // current than the drive gives on the declared gait, so the build refuses
+    // them (gains/paper-physical.toml, [robust]); this measures the search.
     auto.actuator.simulation_only = true;
     g.sample_size(10).measurement_time(Duration::from_secs(15));
     g.bench_function("total build (mu = auto)", |b| b.iter(|| design::compile(black_box(&auto)).unwrap()));

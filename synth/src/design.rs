@@ -40,6 +40,10 @@ pub struct MuOutcome {
     pub iterations: u32,
     /// The recursion's round-off floor, when it stopped there (see [`rlqr::Solution::floor`]).
     pub floor: Option<f64>,
+    /// The quantities of the limit check ([`crate::envelope`]) whose peak on
+    /// the declared gait is over the drive's limit with these (f64) gains;
+    /// empty when within them or when the loop is not mean-square stable.
+    pub over_limits: Vec<&'static str>,
 }
 
 /// The model-side facts a report shows.
@@ -390,7 +394,12 @@ impl<'a> Synthesis<'a> {
             let robust = (mss_radius < 1.0).then(|| self.robust_certificate(&sol.k, &scale));
             let no_verdict = matches!(&robust, Some(Err(e)) if e.is_solver_failure());
             let robust_margin = robust.and_then(|r| r.ok()).map(|c| c.margin);
-            MuOutcome { mss_radius, robust_margin, no_verdict, iterations: sol.iterations, floor: sol.floor }
+            let over_limits = if mss_radius < 1.0 {
+                crate::envelope::nominal(self, &closed, &sol.k).exceeded().iter().map(|r| r.quantity).collect()
+            } else {
+                Vec::new()
+            };
+            MuOutcome { mss_radius, robust_margin, no_verdict, iterations: sol.iterations, floor: sol.floor, over_limits }
         });
         MuCandidate { mu, outcome }
     }
@@ -422,13 +431,33 @@ pub fn search_mu(syn: &Synthesis) -> Vec<MuCandidate> {
     rows.into_iter().map(|(_, c)| c).collect()
 }
 
-/// Choose μ: the largest verified robust margin; among margins within 10 %
-/// of the best, the smallest MSS radius (the better-damped loop).
-pub fn choose_mu(table: &[MuCandidate]) -> Option<Mu> {
-    let certified: Vec<(&MuCandidate, f64, f64)> =
-        table.iter().filter_map(|c| c.outcome.as_ref().ok().and_then(|o| o.robust_margin.map(|m| (c, m, o.mss_radius)))).collect();
+/// Choose μ among the candidates with a verified robust certificate whose
+/// gains keep the declared gait within the drive's limits (any, when
+/// `within_limits` is false: a simulation-only subject): the largest
+/// margin; among margins within 10 % of the best, the smallest MSS radius
+/// (the better-damped loop).
+pub fn choose_mu(table: &[MuCandidate], within_limits: bool) -> Option<Mu> {
+    let certified: Vec<(&MuCandidate, f64, f64)> = table
+        .iter()
+        .filter_map(|c| {
+            let o = c.outcome.as_ref().ok()?;
+            let m = o.robust_margin?;
+            (!within_limits || o.over_limits.is_empty()).then_some((c, m, o.mss_radius))
+        })
+        .collect();
     let best = certified.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
     certified.iter().filter(|x| x.1 >= 0.9 * best).min_by(|a, b| a.2.total_cmp(&b.2)).map(|x| x.0.mu)
+}
+
+/// `μ = 1.000e3: motor current, link torque τ_r; …` for the certified
+/// candidates over a limit.
+fn over_limits_summary(table: &[MuCandidate]) -> String {
+    table
+        .iter()
+        .filter_map(|c| c.outcome.as_ref().ok().filter(|o| o.robust_margin.is_some() && !o.over_limits.is_empty()).map(|o| (c.mu, o)))
+        .map(|(mu, o)| format!("μ = {mu}: {}", o.over_limits.join(", ")))
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 fn round_f32(k: &Mat) -> [f32; STATE_DIM] {
@@ -543,8 +572,19 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
         MuSetting::Word(MuWord::Inf) => (Mu::Infinite, Vec::new()),
         MuSetting::Word(MuWord::Auto) => {
             let table = search_mu(&syn);
-            match choose_mu(&table) {
+            match choose_mu(&table, !feasibility.simulation_only) {
                 Some(m) => (m, table),
+                None if choose_mu(&table, false).is_some() => {
+                    return Err(DesignError::Proof {
+                        proof: "limit check (μ search)",
+                        mode: None,
+                        detail: format!(
+                            "every μ with a certified robust regulator asks more than the drive's limits on the declared gait ({}); \
+                             `exo-synth check --mu-table` shows which, or set actuator.simulation_only = true to build it for the simulator only",
+                            over_limits_summary(&table)
+                        ),
+                    });
+                }
                 None => {
                     let unsolved = table.iter().filter(|c| c.outcome.as_ref().is_ok_and(|o| o.no_verdict)).count();
                     let detail = format!(
@@ -662,4 +702,33 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
         detail: e.to_string(),
     })?;
     Ok(design)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn candidate(mu: f64, margin: Option<f64>, mss_radius: f64, over: &[&'static str]) -> MuCandidate {
+        let outcome =
+            MuOutcome { mss_radius, robust_margin: margin, no_verdict: false, iterations: 10, floor: None, over_limits: over.to_vec() };
+        MuCandidate { mu: Mu::Finite(mu), outcome: Ok(outcome) }
+    }
+
+    #[test]
+    fn the_mu_search_passes_over_gains_that_ask_more_than_the_drive() {
+        let table = [
+            candidate(1.0, Some(1e-4), 0.99, &[]),
+            candidate(10.0, Some(5e-4), 0.98, &[]),
+            candidate(100.0, Some(1e-3), 0.97, &["motor current"]),
+            candidate(1000.0, None, 0.96, &[]),
+        ];
+        // The largest margin is over a limit: the best within them is chosen.
+        assert_eq!(choose_mu(&table, true), Some(Mu::Finite(10.0)));
+        // For the simulator only, the limits do not count.
+        assert_eq!(choose_mu(&table, false), Some(Mu::Finite(100.0)));
+        // Nothing certified within the limits: no choice, and the summary names it.
+        let over = [candidate(100.0, Some(1e-3), 0.97, &["motor current", "link torque τ_r"])];
+        assert_eq!(choose_mu(&over, true), None);
+        assert_eq!(over_limits_summary(&over), "μ = 1.000e2: motor current, link torque τ_r");
+    }
 }

@@ -18,7 +18,7 @@ fn state_list(idx: &[usize]) -> String {
 /// The μ trade-off table.
 pub fn mu_table(table: &[MuCandidate], chosen: Option<crate::rlqr::Mu>) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "  {:>10}  {:>12}  {:>14}  {:>6}", "μ", "MSS radius", "robust margin", "iters");
+    let _ = writeln!(s, "  {:>10}  {:>12}  {:>14}  {:>6}  limits on the declared gait", "μ", "MSS radius", "robust margin", "iters");
     for c in table {
         let mark = if Some(c.mu) == chosen { "  ← chosen" } else { "" };
         match &c.outcome {
@@ -29,7 +29,21 @@ pub fn mu_table(table: &[MuCandidate], chosen: Option<crate::rlqr::Mu>) -> Strin
                     None => "not certified".to_string(),
                 };
                 let floor = o.floor.map_or(String::new(), |f| format!("  (stopped on the f64 floor {f:.1e})"));
-                let _ = writeln!(s, "  {:>10}  {:>12.6}  {:>14}  {:>6}{floor}{mark}", c.mu.to_string(), o.mss_radius, margin, o.iterations);
+                let limits = if o.mss_radius >= 1.0 {
+                    "—".to_string()
+                } else if o.over_limits.is_empty() {
+                    "within".to_string()
+                } else {
+                    format!("over: {}", o.over_limits.join(", "))
+                };
+                let _ = writeln!(
+                    s,
+                    "  {:>10}  {:>12.6}  {:>14}  {:>6}  {limits}{floor}{mark}",
+                    c.mu.to_string(),
+                    o.mss_radius,
+                    margin,
+                    o.iterations
+                );
             }
             Err(e) => {
                 let _ = writeln!(s, "  {:>10}  failed: {e}", c.mu.to_string());
