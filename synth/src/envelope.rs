@@ -488,11 +488,12 @@ mod tests {
     use std::path::Path;
 
     #[test]
-    fn the_motor_bound_holds_over_its_box_and_is_reached() {
+    fn the_motor_bound_holds_over_its_box_and_is_the_model_at_its_centre() {
         // Outputs (command, motor speed, τ_r, wheel acceleration) near the
         // sign changes that switch the gear's regime and the friction, each
-        // within ±ρ g; the motor model itself at every sampled point stays
-        // within the bound, and its corners come within 1e-9 of it.
+        // within ±ρ g; the motor model itself at every sampled point (the
+        // corners and random points) stays within the bound, and at ρ = 0 the
+        // bound is the motor model (to 1e-9).
         let s = Subject::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.toml")).unwrap();
         let motor = motor_rows(&s);
         let mut rng = Lcg(7);
