@@ -394,11 +394,7 @@ impl<'a> Synthesis<'a> {
             let robust = (mss_radius < 1.0).then(|| self.robust_certificate(&sol.k, &scale));
             let no_verdict = matches!(&robust, Some(Err(e)) if e.is_solver_failure());
             let robust_margin = robust.and_then(|r| r.ok()).map(|c| c.margin);
-            let over_limits = if mss_radius < 1.0 {
-                crate::envelope::nominal(self, &closed, &sol.k).exceeded().iter().map(|r| r.quantity).collect()
-            } else {
-                Vec::new()
-            };
+            let over_limits = if mss_radius < 1.0 { crate::envelope::over_limits(self, &closed, &sol.k) } else { Vec::new() };
             MuOutcome { mss_radius, robust_margin, no_verdict, iterations: sol.iterations, floor: sol.floor, over_limits }
         });
         MuCandidate { mu, outcome }

@@ -392,6 +392,32 @@ fn deviation_gains(closed: &[Mat], e: &[Mat], outs: &[Outputs], r: &Run, p: f64)
         .collect()
 }
 
+/// The quantities whose peak on the declared gait is over their limit,
+/// without the certificate: [`Envelope::exceeded`] of [`nominal`], for the
+/// μ search, which needs no more.
+pub fn over_limits(syn: &Synthesis, closed: &[Mat], k: &[Mat]) -> Vec<&'static str> {
+    let e: Vec<Mat> = (0..closed.len()).map(|a| disturbance_matrix(syn, a)).collect();
+    let outs: Vec<Outputs> = (0..closed.len()).map(|a| outputs(syn, a, &k[a])).collect();
+    let r = run(syn, closed, &e, &outs, STRIDES);
+    let peaks = stride_peaks(syn.subject, &r.outputs, &vec![[0.0; OUTPUTS]; r.outputs.len()], 0.0, 0.0);
+    let limits = limits(syn);
+    QUANTITIES.iter().zip(peaks.iter().zip(limits)).filter(|(_, (p, l))| !(*p <= l)).map(|(q, _)| q.0).collect()
+}
+
+/// The peaks of the five limited quantities over the stride, with the
+/// outputs `y` scaled by 1 + σ and widened by ρ g.
+fn stride_peaks(s: &Subject, y: &[[f64; OUTPUTS]], g: &[[f64; OUTPUTS]], sigma: f64, rho: f64) -> [f64; 5] {
+    let mut peaks = [0.0f64; 5];
+    for (y, g) in y.iter().zip(g) {
+        let y = y.map(|v| v * (1.0 + sigma));
+        let (current, voltage) = motor_bounds(s, &y, g, rho);
+        for (p, v) in peaks.iter_mut().zip([y[0].abs() + rho * g[0], y[1].abs() + rho * g[1], y[2].abs() + rho * g[2], current, voltage]) {
+            *p = p.max(v);
+        }
+    }
+    peaks
+}
+
 /// [`nominal`] with the peaks taken on stride `strides` from rest.
 pub fn nominal_over(syn: &Synthesis, closed: &[Mat], k: &[Mat], strides: usize) -> Envelope {
     let s = syn.subject;
@@ -402,20 +428,7 @@ pub fn nominal_over(syn: &Synthesis, closed: &[Mat], k: &[Mat], strides: usize) 
     let bandwidth_hz = normative::HARMONICS as f64 / s.gait_demand.stride_s as f64;
     let pole = (-2.0 * std::f64::consts::PI * bandwidth_hz * s.model.ts_s).exp();
     let g = deviation_gains(closed, &e, &outs, &r, pole);
-    // Peaks over the stride with the outputs scaled by 1 + σ and widened by ρ g.
-    let peaks = |sigma: f64, rho: f64| -> [f64; 5] {
-        let mut peaks = [0.0f64; 5];
-        for (y, g) in r.outputs.iter().zip(&g) {
-            let y = y.map(|v| v * (1.0 + sigma));
-            let (current, voltage) = motor_bounds(s, &y, g, rho);
-            for (p, v) in
-                peaks.iter_mut().zip([y[0].abs() + rho * g[0], y[1].abs() + rho * g[1], y[2].abs() + rho * g[2], current, voltage])
-            {
-                *p = p.max(v);
-            }
-        }
-        peaks
-    };
+    let peaks = |sigma: f64, rho: f64| stride_peaks(s, &r.outputs, &g, sigma, rho);
     let gait = peaks(0.0, 0.0);
     let limits = limits(syn);
     let rows = QUANTITIES

@@ -167,6 +167,9 @@ fn a_limit_below_what_the_gains_ask_on_the_gait_refuses_the_build() {
     low.actuator.simulation_only = true;
     let d = design::compile(&low).unwrap();
     assert_eq!(d.limits.exceeded().len(), 1);
+    // The μ search's shortcut names the same quantities.
+    let over = with_shipped_loops(&low, &d, envelope::over_limits);
+    assert_eq!(over, d.limits.exceeded().iter().map(|r| r.quantity).collect::<Vec<_>>());
     assert!(d.limits.table().contains('✗'));
 }
 
