@@ -159,18 +159,21 @@ EOF
 chmod +x "$rd/init"
 (cd "$rd" && find . | cpio -o -H newc --quiet | gzip -1) > "$work/initramfs.cpio.gz"
 
-# Plain emulation (TCG): the whole run takes about 60 s (each run
-# waits estimator.settle_s before the legs are ready). KVM would give
-# better timing figures but hangs at boot on this machine's nested
-# virtualisation, so the loop-jitter figures here are an emulated CPU's.
-# One vCPU: on this 2-core machine two (multi-threaded TCG, beside QEMU's
-# I/O thread) stalled exo-run for 30-50 ms at a time (2026-12-20: 4 of 4
-# runs stopped on a stale IMU, 300-1200 overruns); one vCPU gave 4 of 4
-# passes with 1-8 overruns, late max 9-21 ms. Icount (-icount) would
-# decouple the guest's clock from the host's, but boots too slowly here.
+# Emulation (TCG) with the guest's clock driven by its instruction count
+# (-icount shift=0: 1 ns per instruction, a 1 GHz guest; sleep=off: when every
+# process waits, the clock jumps to the next timer). The guest's time is then
+# independent of how busy the host is: a loaded host makes the run take longer,
+# it does not make exo-run late. Before (2026-12-21), with the guest's clock on
+# the host's, a loaded 2-core CI host stalled exo-run for 20-50 ms at a time
+# (overruns 116-2048 of 2300-15000 ticks) and the supervisor stopped the leg on
+# a stale IMU or a missing heartbeat, as it must; 7 of 9 runs failed that way.
+# With icount, 160 s on an idle host, overruns 0, late max 2 ms. The loop-
+# jitter figures are therefore an emulated 1 GHz CPU's, not a board's. KVM
+# hangs at boot on this machine's nested virtualisation. One vCPU: icount
+# needs single-threaded TCG.
 echo "vcan-vm: booting $kpkg in qemu" >&2
 start=$(date +%s)
-timeout 240 qemu-system-x86_64 -accel tcg -m 512 -smp 1 -nographic -no-reboot \
+timeout 900 qemu-system-x86_64 -accel tcg -icount shift=0,sleep=off -m 512 -smp 1 -nographic -no-reboot \
   -kernel "$work/kernel/boot/vmlinuz-$kver" -initrd "$work/initramfs.cpio.gz" \
   -append "console=ttyS0 quiet loglevel=3 panic=-1 edd=off" > "$work/console.txt" 2>&1 || true
 echo "vcan-vm: VM ran $(($(date +%s) - start)) s" >&2
