@@ -14,7 +14,6 @@ pub mod telemetry;
 use exo_runtime::bus::canopen::RawFrame;
 use exo_runtime::bus::drive::FRAMES_PER_TICK;
 use exo_runtime::bus::leg::LegRuntime;
-use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::supervisor::Operator;
 use exo_runtime::core::tick::{LegOutputs, LEGS};
 use exo_runtime::CheckedGains;
@@ -31,15 +30,18 @@ impl Outgoing {
 }
 
 /// Both legs of the exoskeleton, each on its own CAN bus, with one artifact.
+/// The legs are the caller's (each in a static of its own on a
+/// microcontroller): a value is built on the stack before it is moved to its
+/// static, so two legs built at once, 4.5 KB, would be the firmware's deepest
+/// stack (#16's budget is 4 KB); one at a time, half that.
 pub struct Bilateral<'g> {
     gains: &'g CheckedGains,
-    legs: [LegRuntime; LEGS],
+    legs: [&'g mut LegRuntime; LEGS],
 }
 
 impl<'g> Bilateral<'g> {
-    #[inline(always)] // built in its static's place, not copied there
-    pub fn new(gains: &'g CheckedGains, kind: ControllerKind) -> Self {
-        Self { gains, legs: [LegRuntime::new(gains, kind), LegRuntime::new(gains, kind)] }
+    pub fn new(gains: &'g CheckedGains, legs: [&'g mut LegRuntime; LEGS]) -> Self {
+        Self { gains, legs }
     }
 
     /// A frame received on `leg`'s bus at `now_us`.

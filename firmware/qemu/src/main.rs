@@ -20,6 +20,7 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use exo_firmware::recording::Recording;
 use exo_firmware::{Bilateral, Checksum, Outgoing};
+use exo_runtime::bus::leg::LegRuntime;
 use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::supervisor::State;
 
@@ -112,11 +113,14 @@ fn load() -> &'static exo_runtime::CheckedGains {
     }
 }
 
-/// Both legs, in a static (the `&'static mut` is the singleton's, made once).
+/// Both legs, each in a static of its own (the `&'static mut` is the
+/// singleton's, made once), one built at a time (see [`Bilateral`]).
 #[inline(never)]
 #[allow(clippy::mut_from_ref)]
 fn legs(gains: &'static exo_runtime::CheckedGains) -> &'static mut Bilateral<'static> {
-    cortex_m::singleton!(: Bilateral<'static> = Bilateral::new(gains, ControllerKind::Markovian)).unwrap()
+    let left = cortex_m::singleton!(: LegRuntime = LegRuntime::new(gains, ControllerKind::Markovian)).unwrap();
+    let right = cortex_m::singleton!(: LegRuntime = LegRuntime::new(gains, ControllerKind::Markovian)).unwrap();
+    cortex_m::singleton!(: Bilateral<'static> = Bilateral::new(gains, [left, right])).unwrap()
 }
 
 #[entry]

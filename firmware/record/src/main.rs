@@ -14,6 +14,7 @@
 use exo_firmware::recording::{Recording, Writer};
 use exo_firmware::{Bilateral, Checksum, Outgoing};
 use exo_runtime::bus::canopen::RawFrame;
+use exo_runtime::bus::leg::LegRuntime;
 use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::supervisor::{Operator, State};
 use exo_sim::bus::WorldNodes;
@@ -86,7 +87,9 @@ fn record(g: &exo_runtime::CheckedGains, ticks: u32) -> (Vec<u8>, Checksum, u32,
     let mut nodes = WorldNodes::new(g);
     let mut bytes = Vec::new();
     let mut writer = Writer::new(|b: &[u8]| bytes.extend_from_slice(b), ticks, TICK_US);
-    let mut runtime = Bilateral::new(g, ControllerKind::Markovian);
+    let mut legs = [LegRuntime::new(g, ControllerKind::Markovian), LegRuntime::new(g, ControllerKind::Markovian)];
+    let [left, right] = &mut legs;
+    let mut runtime = Bilateral::new(g, [left, right]);
     let mut sum = Checksum::default();
     let mut out = Outgoing::default();
     let mut pending: Vec<RawFrame> = Vec::new();
@@ -134,7 +137,9 @@ fn sign(artifact: &[u8]) -> Vec<u8> {
 /// The replay the QEMU check runs, on the host; its telemetry stream into `telemetry`.
 fn replay(g: &exo_runtime::CheckedGains, bytes: &[u8], telemetry: &mut Vec<u8>) -> Checksum {
     let rec = Recording::parse(bytes).expect("the recording just written parses");
-    let mut runtime = Bilateral::new(g, ControllerKind::Markovian);
+    let mut legs = [LegRuntime::new(g, ControllerKind::Markovian), LegRuntime::new(g, ControllerKind::Markovian)];
+    let [left, right] = &mut legs;
+    let mut runtime = Bilateral::new(g, [left, right]);
     let mut sum = Checksum::default();
     let mut out = Outgoing::default();
     for (k, tick) in rec.iter().enumerate() {

@@ -56,6 +56,7 @@ use embassy_sync::channel::Channel;
 use embassy_time::{Duration, Instant, Ticker};
 use exo_firmware::{telemetry, Bilateral, Outgoing};
 use exo_runtime::bus::canopen::RawFrame;
+use exo_runtime::bus::leg::LegRuntime;
 use exo_runtime::core::artifact::{self, ArtifactError};
 use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::partition::{self, PartitionError};
@@ -109,6 +110,8 @@ static TELEMETRY_DROPPED: AtomicU32 = AtomicU32::new(0);
 static TICK_EXECUTOR: InterruptExecutor = InterruptExecutor::new();
 static BACKGROUND: StaticCell<Executor> = StaticCell::new();
 static GAINS: StaticCell<Option<CheckedGains>> = StaticCell::new();
+static LEFT_LEG: StaticCell<LegRuntime> = StaticCell::new();
+static RIGHT_LEG: StaticCell<LegRuntime> = StaticCell::new();
 static LEGS_RUNTIME: StaticCell<Bilateral<'static>> = StaticCell::new();
 static OUTGOING: StaticCell<Outgoing> = StaticCell::new();
 
@@ -231,7 +234,10 @@ fn main() -> ! {
     interrupt::DMA1_CHANNEL1.set_priority(Priority::P3);
     interrupt::DMA1_CHANNEL2.set_priority(Priority::P3);
 
-    let runtime = LEGS_RUNTIME.init(Bilateral::new(gains, ControllerKind::Markovian));
+    // One leg at a time (see `Bilateral`): the stack holds one, not both.
+    let left_leg = LEFT_LEG.init(LegRuntime::new(gains, ControllerKind::Markovian));
+    let right_leg = RIGHT_LEG.init(LegRuntime::new(gains, ControllerKind::Markovian));
+    let runtime = LEGS_RUNTIME.init(Bilateral::new(gains, [left_leg, right_leg]));
     let out = OUTGOING.init(Outgoing::new());
     interrupt::UART4.set_priority(Priority::P0);
     let tick_spawner = TICK_EXECUTOR.start(interrupt::UART4);
