@@ -320,13 +320,18 @@ fn a_stop_the_drive_makes_by_itself_is_latched_and_only_the_operator_undoes_it()
     bench.run_armed(&mut session, &mut logs, 5.0);
     assert_eq!(session.links()[0], Link::Running);
     bench.nodes.epos.quick_stop_by_itself();
-    let mut max_after = 0;
+    // From here the drive's own quick-stop ramp (0x6085) owns its setpoint:
+    // it may only fall, to 0 (a walking setpoint larger than one tick of the
+    // ramp leaves a remainder for a tick), never rise again.
+    let mut last = bench.nodes.epos.setpoint_rpm.abs();
     for _ in 0..400 {
         bench.tick(&mut session, &mut logs);
-        max_after = max_after.max(bench.nodes.epos.setpoint_rpm.abs());
+        let now = bench.nodes.epos.setpoint_rpm.abs();
+        assert!(now <= last, "the setpoint rose from {last} to {now} rpm after the drive's own stop");
+        last = now;
         assert_ne!(bench.nodes.epos.state, DriveState::OperationEnabled, "never re-enabled by the runtime");
     }
-    assert_eq!(max_after, 0);
+    assert_eq!(last, 0);
     assert_eq!(session.states()[0], State::Fault);
     let fault = session.stats.first_fault[0].clone().expect("named");
     assert!(fault.contains("left operation enabled by itself"), "{fault}");
