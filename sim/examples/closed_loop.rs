@@ -39,6 +39,7 @@ fn main() {
                 phi_h: s.phi_h as f32,
                 thigh: [0.0; 3],
                 knee_ahead: None,
+                repetitive: 0.0,
             };
             let u = match mode {
                 0 => 0.0,

@@ -5,9 +5,10 @@
 //! command delay and one tick more, ranked by supervisor stops at either
 //! delay, then mean τ_i RMS at the actuator's. With `--predictive`, the
 //! artifact's other settings are kept and the grid is the gait predictor's
-//! feed-forward fraction × its lead. Tuning data: the experiments' seeds 1–8
+//! feed-forward fraction × its lead; with `--repetitive`, the repetitive
+//! correction's gain × its lead (bound 5 Nm). Tuning data: the experiments' seeds 1–8
 //! (Monte Carlo figures over seeds 1–20 overlap them).
-//! `cargo run --release -p exo-sim --example outer_search -- gains/paper-physical.gains [SECONDS] [--predictive]`
+//! `cargo run --release -p exo-sim --example outer_search -- gains/paper-physical.gains [SECONDS] [--predictive | --repetitive]`
 //! (SECONDS per run, 30 by default; a drift that stops a run after 40 s
 //! needs 60).
 
@@ -16,6 +17,9 @@ use exo_runtime::core::settings::{DerivativeGain, OuterLoop};
 use exo_runtime::CheckedGains;
 use exo_sim::experiment::{run, Actuation};
 use exo_sim::setup::{Experiment, Setup};
+
+/// The repetitive correction's bound in the `--repetitive` grid [Nm].
+const REPETITIVE_MAX_NM: f32 = 5.0;
 
 /// (stops, RMS at the actuator's delay, RMS one tick later, the setting).
 type Scored = (u32, f64, f64, OuterLoop);
@@ -39,10 +43,11 @@ fn score(world: &CheckedGains, outer: OuterLoop, seconds: f64) -> Scored {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--predictive").collect();
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
     let predictive = std::env::args().any(|a| a == "--predictive");
+    let repetitive = std::env::args().any(|a| a == "--repetitive");
     let Some(path) = args.first() else {
-        eprintln!("usage: outer_search ARTIFACT [SECONDS] [--predictive]");
+        eprintln!("usage: outer_search ARTIFACT [SECONDS] [--predictive | --repetitive]");
         std::process::exit(2);
     };
     let seconds: f64 = match args.get(1).map(|s| s.parse()) {
@@ -61,7 +66,14 @@ fn main() {
         }
     };
     let base = world.outer;
-    let grid: Vec<OuterLoop> = if predictive {
+    let grid: Vec<OuterLoop> = if repetitive {
+        [0.0f32, 0.05, 0.1, 0.15, 0.2]
+            .iter()
+            .flat_map(|&gain| [0.03f32, 0.04, 0.05, 0.06, 0.07, 0.08, 0.1].map(move |lead| (gain, lead)))
+            .filter(|&(gain, lead)| gain > 0.0 || lead == 0.03)
+            .map(|(gain, lead)| OuterLoop { repetitive_gain: gain, repetitive_lead_s: lead, repetitive_max_nm: REPETITIVE_MAX_NM, ..base })
+            .collect()
+    } else if predictive {
         [0.0f32, 0.25, 0.5, 0.75, 1.0]
             .iter()
             .flat_map(|&p| [0.0f32, 0.01, 0.02, 0.04, 0.06].map(move |lead| (p, lead)))
@@ -95,15 +107,23 @@ fn main() {
         handles.into_iter().flat_map(|h| h.join().expect("a search thread panicked")).collect()
     });
     results.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
-    println!("stops   τ_i RMS [Nm]  (one tick later)   K_d [s]  gain  link ff  gravity ff  predictive ff  lead [s]");
+    println!(
+        "stops   τ_i RMS [Nm]  (one tick later)   K_d [s]  gain  link ff  gravity ff  predictive ff  lead [s]  repetitive γ  lead [s]"
+    );
     for (stops, rms, late, o) in results.iter().take(20) {
         let kd = match o.derivative_gain {
             DerivativeGain::Seconds(kd) => format!("{kd:5.2}"),
             DerivativeGain::Eq18 => " eq18".into(),
         };
         println!(
-            "{stops:2}/16   {rms:6.2}        {late:6.2}           {kd}   {:4.1}  {:5.2}    {:4.2}        {:4.2}          {:5.3}",
-            o.interaction_gain, o.link_feedforward, o.gravity_feedforward, o.predictive_feedforward, o.prediction_lead_s
+            "{stops:2}/16   {rms:6.2}        {late:6.2}           {kd}   {:4.1}  {:5.2}    {:4.2}        {:4.2}          {:5.3}     {:4.2}          {:5.3}",
+            o.interaction_gain,
+            o.link_feedforward,
+            o.gravity_feedforward,
+            o.predictive_feedforward,
+            o.prediction_lead_s,
+            o.repetitive_gain,
+            o.repetitive_lead_s
         );
     }
 }

@@ -384,6 +384,7 @@ pub fn measurements(p: &Physical, x: &Mat) -> exo_runtime::core::control::Measur
         phi_h: x[(6, 0)] as f32,
         thigh: [0.0; 3],
         knee_ahead: None,
+        repetitive: 0.0,
     }
 }
 

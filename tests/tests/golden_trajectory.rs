@@ -19,9 +19,12 @@
 //! as built from f15bc32 to ca026bc; for format 8, ca026bc's subject file
 //! with the gait predictor off, `predictive_feedforward = 0`,
 //! `prediction_lead_s = 0`, rebuilt: `exo-synth inspect --json` of both
-//! differs only in those two fields and the file digest): a new setting of
-//! the subject file is not a change of the runtime's arithmetic, and must
-//! not rewrite the golden run.
+//! differs only in those two fields and the file digest; for format 9, that
+//! file with the three `outer.repetitive_*` fields inserted as 0, the
+//! repetitive correction off, its length and CRC rewritten: `inspect --json`
+//! differs only in those three fields): a new setting of the subject file is
+//! not a change of the runtime's arithmetic, and must not rewrite the golden
+//! run.
 
 use exo_runtime::core::control::ControllerKind;
 use exo_sim::experiment::{run, Actuation};

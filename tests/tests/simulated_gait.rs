@@ -52,11 +52,15 @@ fn the_gait_predictors_feed_forward_lowers_the_interaction_torque() {
     // The shipped subject feeds half the predicted knee's link dynamics
     // forward (`outer.predictive_feedforward`); its twin without it. The
     // predictor's sign, lead or wiring wrong would leave τ_i as it was or
-    // raise it. Measured (60 s, seed 1): 1.36 Nm with it, 1.64 without.
+    // raise it. Both twins without the repetitive correction, which would
+    // learn some of what the predictor gives. Measured (60 s, seed 1): 1.36
+    // Nm with it, 1.64 without.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.gains");
-    let with = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
-    assert!(with.outer.predictive_feedforward > 0.0, "the shipped subject uses the predictor");
-    let mut raw = with.clone().into_inner();
+    let shipped = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
+    assert!(shipped.outer.predictive_feedforward > 0.0, "the shipped subject uses the predictor");
+    let mut raw = shipped.into_inner();
+    raw.outer.repetitive_gain = 0.0;
+    let with = exo_runtime::CheckedGains::new(raw.clone()).unwrap();
     raw.outer.predictive_feedforward = 0.0;
     let without = exo_runtime::CheckedGains::new(raw).unwrap();
     let setup = Setup::new(Experiment::Gait, 30.0, 1);
@@ -66,6 +70,34 @@ fn the_gait_predictors_feed_forward_lowers_the_interaction_torque() {
     let (rms_a, rms_b) = (a.metrics.tau_i.rms(), b.metrics.tau_i.rms());
     println!("τ_i RMS with the predictor {rms_a:.3}, without {rms_b:.3}");
     assert!(rms_a < 0.9 * rms_b, "with the predictor {rms_a:.3} Nm, without {rms_b:.3}");
+}
+
+#[test]
+fn the_repetitive_correction_lowers_the_interaction_torque_most_in_swing() {
+    // The shipped subject learns τ_i's repeatable part stride by stride
+    // (`outer.repetitive_*`); its twin without it. A wrong sign grows τ_i
+    // until the supervisor stops the run; a wrong table (the event's, the
+    // lead's) leaves the swing's spread as it was. Measured (30 s, seed 1):
+    // τ_i RMS 0.91 Nm with it, 1.35 without; the swing phases' std 1.32 /
+    // 1.38 Nm with it, 1.69 / 2.22 without.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.gains");
+    let with = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
+    assert!(with.outer.repetitive_gain > 0.0, "the shipped subject uses the repetitive correction");
+    let mut raw = with.clone().into_inner();
+    raw.outer.repetitive_gain = 0.0;
+    let without = exo_runtime::CheckedGains::new(raw).unwrap();
+    let setup = Setup::new(Experiment::Gait, 30.0, 1);
+    let a = run(&with, &with, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    let b = run(&with, &without, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    assert!(a.stop.is_none() && b.stop.is_none(), "{:?} {:?}", a.stop, b.stop);
+    let (rms_a, rms_b) = (a.metrics.tau_i.rms(), b.metrics.tau_i.rms());
+    let swing = |r: &exo_sim::experiment::Run| [3, 4].map(|p| r.metrics.phases[p].tau_i.std());
+    let (swing_a, swing_b) = (swing(&a), swing(&b));
+    println!("τ_i RMS with the correction {rms_a:.3}, without {rms_b:.3}; swing std {swing_a:.2?} against {swing_b:.2?}");
+    assert!(rms_a < 0.8 * rms_b, "with the correction {rms_a:.3} Nm, without {rms_b:.3}");
+    for (p, (x, y)) in swing_a.iter().zip(swing_b).enumerate() {
+        assert!(*x < 0.9 * y, "swing phase {}: std {x:.3} with, {y:.3} without", p + 3);
+    }
 }
 
 #[test]

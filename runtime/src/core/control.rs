@@ -35,6 +35,9 @@ pub struct Measured {
     /// The wearer's knee `outer.prediction_lead_s` ahead, from the gait
     /// predictor (`None`: not learnt, or not used).
     pub knee_ahead: Option<KneeAhead>,
+    /// The repetitive correction of τ_r^d learnt so far [Nm]
+    /// ([`crate::core::repetitive`]; 0: off, or not running).
+    pub repetitive: f32,
 }
 
 /// First-order low-pass filtered backward difference.
@@ -253,8 +256,9 @@ impl Controller {
                 let predicted = m.knee_ahead.map_or(0.0, |k| o.predictive_feedforward * (r.j_r * k.acceleration + r.b_r * k.rate));
                 let bound = g.limits.max_tau_r_nm;
                 let predicted = if predicted.is_finite() { predicted.max(-bound).min(bound) } else { 0.0 };
+                let repetitive = if m.repetitive.is_finite() { m.repetitive } else { 0.0 };
                 let tau_r_desired =
-                    -o.interaction_gain * feedback + o.link_feedforward * link - o.gravity_feedforward * hanging + predicted;
+                    -o.interaction_gain * feedback + o.link_feedforward * link - o.gravity_feedforward * hanging + predicted + repetitive;
                 self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &limits)
             }
             ControllerKind::Pid => self.pid(g, m, dtau_i, 0.0, &limits),
@@ -393,6 +397,7 @@ mod tests {
             phi_h: 0.25,
             thigh: [0.0; 3],
             knee_ahead: None,
+            repetitive: 0.0,
         };
         let o = c.step_inner(&g, 1, &m, 0.0);
         // Integral zero on the first sample; τ̇_r = K_s (ω_m/N_r − φ̇_r).

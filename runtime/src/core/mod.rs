@@ -24,6 +24,7 @@ pub mod normative;
 pub mod partition;
 pub mod predictor;
 pub mod proof;
+pub mod repetitive;
 pub mod rules;
 pub mod settings;
 pub mod supervisor;

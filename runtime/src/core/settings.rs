@@ -150,8 +150,9 @@ impl schemars::JsonSchema for DerivativeGain {
 
 /// Outer interaction-torque loop (eq. 18, scaled, with the feed-forwards):
 /// `τ_r^d = −c (K_p τ_i + K_d τ̇_i) + f (J_r φ̈_r + B_r φ̇_r) − g τ_hang
-/// + p (J_r φ̈_h + B_r φ̇_h)(t + lead)`, `K_p = 1`, the last from the gait
-/// predictor ([`crate::core::predictor`]).
+/// + p (J_r φ̈_h + B_r φ̇_h)(t + lead) + c_rep(t)`, `K_p = 1`, the fourth
+/// from the gait predictor ([`crate::core::predictor`]), the last the
+/// repetitive correction ([`crate::core::repetitive`]).
 #[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
@@ -178,6 +179,14 @@ pub struct OuterLoop {
     /// How far ahead the predictor looks [s]: about the time from a command
     /// to its effect on τ_r (the bus delay, the drive's loop, the spring).
     pub prediction_lead_s: f32,
+    /// γ of the repetitive correction: the fraction of each τ_i sample
+    /// learnt, with the opposite sign, into the correction of its time since
+    /// the last heel strike or toe off; 0: off.
+    pub repetitive_gain: f32,
+    /// The command-to-τ_i lag the repetitive correction learns across [s].
+    pub repetitive_lead_s: f32,
+    /// Bound on the repetitive correction [Nm].
+    pub repetitive_max_nm: f32,
 }
 
 impl OuterLoop {
@@ -201,7 +210,18 @@ impl OuterLoop {
         bound!(0.0, 1.0, "(a fraction)").check("outer.gravity_feedforward", self.gravity_feedforward as f64)?;
         bound!(0.0, 1.0, "(a fraction)").check("outer.predictive_feedforward", self.predictive_feedforward as f64)?;
         bound!(0.0, 0.2, "s", "beyond 0.2 s (a seventh of a stride) it predicts another part of the stride")
-            .check("outer.prediction_lead_s", self.prediction_lead_s as f64)
+            .check("outer.prediction_lead_s", self.prediction_lead_s as f64)?;
+        bound!(0.0, 0.5, "(a fraction per sample)", "each bin takes 2γ of its stride's error; above 0.5, more than all of it")
+            .check("outer.repetitive_gain", self.repetitive_gain as f64)?;
+        bound!(0.0, 0.2, "s", "beyond 0.2 s it learns from another part of the stride")
+            .check("outer.repetitive_lead_s", self.repetitive_lead_s as f64)?;
+        bound!(0.0, 50.0, "Nm", "beyond 50 Nm it is more than any knee drive of the range gives")
+            .check("outer.repetitive_max_nm", self.repetitive_max_nm as f64)
+    }
+
+    /// The repetitive correction's settings.
+    pub fn repetitive(&self) -> crate::core::repetitive::Tuning {
+        crate::core::repetitive::Tuning { gain: self.repetitive_gain, lead_s: self.repetitive_lead_s, max_nm: self.repetitive_max_nm }
     }
 
     /// K_d of eq. (18) in a mode of human damping `b_h`, attachment damping `b_a` [s].

@@ -404,6 +404,7 @@ mod tests {
                 phi_h: 0.21,
                 thigh: [0.0; 3],
                 knee_ahead: None,
+                repetitive: 0.0,
             },
             gait_stuck: false,
             ft_inconsistent: false,

@@ -10,6 +10,7 @@ use crate::core::estimator::{along, angle_about, relative, velocity_about, witho
 use crate::core::gains::CheckedGains;
 use crate::core::gait::{GaitDetector, GaitOutput, GaitSample, Phase};
 use crate::core::predictor::GaitPredictor;
+use crate::core::repetitive::RepetitiveCorrection;
 use crate::core::supervisor::{self, Decision, Source, State, Supervisor};
 
 /// Thigh, shank and foot.
@@ -123,6 +124,7 @@ pub struct Leg {
     gait: GaitDetector,
     /// The wearer's stride, learnt for the predictive feed-forward.
     predictor: GaitPredictor,
+    repetitive: RepetitiveCorrection,
     controller: Controller,
     supervisor: Supervisor,
     last_tick_us: Option<u64>,
@@ -162,6 +164,7 @@ impl Leg {
             thigh_acceleration: crate::core::control::FilteredDerivative::new(),
             gait: GaitDetector::new(),
             predictor: GaitPredictor::new(),
+            repetitive: RepetitiveCorrection::new(),
             controller: Controller::new(kind),
             supervisor: Supervisor::new(),
             last_tick_us: None,
@@ -276,6 +279,9 @@ impl Leg {
         };
         let drive = self.last_drive.unwrap_or_default();
         let link = self.last_link.unwrap_or_default();
+        // Learnt and applied only while running (forgotten otherwise).
+        let running = self.supervisor.state() == State::Running;
+        let repetitive = self.repetitive.update(&g.outer.repetitive(), self.last_ft.map_or(0.0, |f| f.tau_i), dt, &gait, running);
         let measured = Measured {
             // τ_r = K_s (φ_w − φ_r), φ_w = φ_m / N_r (eq. 3).
             tau_r: g.robot.k_s * (drive.motor_position / g.robot.n_r - link.angle),
@@ -287,6 +293,7 @@ impl Leg {
             phi_h: knee_angle,
             thigh,
             knee_ahead,
+            repetitive,
         };
         // F/T against the attachment model, eq. (1): a persistent residual is
         // an offset drift (the F/T hides a real τ_i from the controller).
