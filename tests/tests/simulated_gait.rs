@@ -47,6 +47,22 @@ fn markovian_cascade_beats_motor_off_and_pid_in_every_gait_phase() {
     assert!(markovian.metrics.knee_error.rms() < 0.05, "knee estimate RMSE {}", markovian.metrics.knee_error.rms());
 }
 
+/// gains/paper-physical.gains, as shipped.
+fn shipped_physical() -> exo_runtime::CheckedGains {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.gains");
+    exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// The Markovian cascade with `with` and with its twin `without`, in the
+/// world of `with` (30 s of gait, seed 1); neither may stop.
+fn twins(with: &exo_runtime::CheckedGains, without: &exo_runtime::CheckedGains) -> (exo_sim::experiment::Run, exo_sim::experiment::Run) {
+    let setup = Setup::new(Experiment::Gait, 30.0, 1);
+    let a = run(with, with, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    let b = run(with, without, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    assert!(a.stop.is_none() && b.stop.is_none(), "{:?} {:?}", a.stop, b.stop);
+    (a, b)
+}
+
 #[test]
 fn the_gait_predictors_feed_forward_lowers_the_interaction_torque() {
     // The shipped subject feeds half the predicted knee's link dynamics
@@ -55,18 +71,13 @@ fn the_gait_predictors_feed_forward_lowers_the_interaction_torque() {
     // raise it. Both twins without the repetitive correction, which would
     // learn some of what the predictor gives. Measured (60 s, seed 1): 1.36
     // Nm with it, 1.64 without.
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.gains");
-    let shipped = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
+    let shipped = shipped_physical();
     assert!(shipped.outer.predictive_feedforward > 0.0, "the shipped subject uses the predictor");
     let mut raw = shipped.into_inner();
     raw.outer.repetitive_gain = 0.0;
     let with = exo_runtime::CheckedGains::new(raw.clone()).unwrap();
     raw.outer.predictive_feedforward = 0.0;
-    let without = exo_runtime::CheckedGains::new(raw).unwrap();
-    let setup = Setup::new(Experiment::Gait, 30.0, 1);
-    let a = run(&with, &with, &setup, Actuation::Runtime(ControllerKind::Markovian));
-    let b = run(&with, &without, &setup, Actuation::Runtime(ControllerKind::Markovian));
-    assert!(a.stop.is_none() && b.stop.is_none(), "{:?} {:?}", a.stop, b.stop);
+    let (a, b) = twins(&with, &exo_runtime::CheckedGains::new(raw).unwrap());
     let (rms_a, rms_b) = (a.metrics.tau_i.rms(), b.metrics.tau_i.rms());
     println!("τ_i RMS with the predictor {rms_a:.3}, without {rms_b:.3}");
     assert!(rms_a < 0.9 * rms_b, "with the predictor {rms_a:.3} Nm, without {rms_b:.3}");
@@ -80,16 +91,11 @@ fn the_repetitive_correction_lowers_the_interaction_torque_most_in_swing() {
     // lead's) leaves the swing's spread as it was. Measured (30 s, seed 1):
     // τ_i RMS 0.91 Nm with it, 1.35 without; the swing phases' std 1.32 /
     // 1.38 Nm with it, 1.69 / 2.22 without.
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.gains");
-    let with = exo_runtime::decode(&std::fs::read(path).unwrap()).unwrap();
+    let with = shipped_physical();
     assert!(with.outer.repetitive_gain > 0.0, "the shipped subject uses the repetitive correction");
     let mut raw = with.clone().into_inner();
     raw.outer.repetitive_gain = 0.0;
-    let without = exo_runtime::CheckedGains::new(raw).unwrap();
-    let setup = Setup::new(Experiment::Gait, 30.0, 1);
-    let a = run(&with, &with, &setup, Actuation::Runtime(ControllerKind::Markovian));
-    let b = run(&with, &without, &setup, Actuation::Runtime(ControllerKind::Markovian));
-    assert!(a.stop.is_none() && b.stop.is_none(), "{:?} {:?}", a.stop, b.stop);
+    let (a, b) = twins(&with, &exo_runtime::CheckedGains::new(raw).unwrap());
     let (rms_a, rms_b) = (a.metrics.tau_i.rms(), b.metrics.tau_i.rms());
     let swing = |r: &exo_sim::experiment::Run| [3, 4].map(|p| r.metrics.phases[p].tau_i.std());
     let (swing_a, swing_b) = (swing(&a), swing(&b));
