@@ -43,9 +43,13 @@ fn score(world: &CheckedGains, outer: OuterLoop, seconds: f64) -> Scored {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
-    let predictive = std::env::args().any(|a| a == "--predictive");
-    let repetitive = std::env::args().any(|a| a == "--repetitive");
+    let (flags, args): (Vec<String>, Vec<String>) = std::env::args().skip(1).partition(|a| a.starts_with("--"));
+    if let Some(f) = flags.iter().find(|f| !["--predictive", "--repetitive"].contains(&f.as_str())) {
+        eprintln!("{f}: not an option (--predictive or --repetitive)");
+        std::process::exit(2);
+    }
+    let predictive = flags.iter().any(|a| a == "--predictive");
+    let repetitive = flags.iter().any(|a| a == "--repetitive");
     let Some(path) = args.first() else {
         eprintln!("usage: outer_search ARTIFACT [SECONDS] [--predictive | --repetitive]");
         std::process::exit(2);

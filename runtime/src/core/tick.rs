@@ -281,12 +281,13 @@ impl Leg {
         let link = self.last_link.unwrap_or_default();
         // Learnt and applied only while running (forgotten otherwise).
         let running = self.supervisor.state() == State::Running;
-        let repetitive = self.repetitive.update(&g.outer.repetitive(), self.last_ft.map_or(0.0, |f| f.tau_i), dt, &gait, running);
+        let tau_i = self.last_ft.map_or(0.0, |f| f.tau_i);
+        let repetitive = self.repetitive.update(&g.outer.repetitive(), tau_i, dt, &gait, running);
         let measured = Measured {
             // τ_r = K_s (φ_w − φ_r), φ_w = φ_m / N_r (eq. 3).
             tau_r: g.robot.k_s * (drive.motor_position / g.robot.n_r - link.angle),
             motor_velocity: self.last_velocity.map_or(0.0, |v| v.motor_velocity),
-            tau_i: self.last_ft.map_or(0.0, |f| f.tau_i),
+            tau_i,
             dphi_r: link.velocity,
             phi_r: link.angle,
             dphi_h: knee_velocity,
