@@ -193,16 +193,18 @@ fn the_loop_runs_over_the_simulated_can_bus() {
 }
 
 /// The project's claim about switching, as a tested fact (#18, #12): on the
-/// physical world, with the gait predictor's feed-forward (which took away
-/// the swing's bias that had hidden it), the five-mode design beats one LQR
-/// for the mean human by a few per cent at the design's delay: measured
-/// 6.0 % on these 4 subjects × 20 s (see the printed figures), 4 % on the
-/// medians of 20 subjects × 60 s (1.21 against 1.26 Nm), nothing at 2 or 3
-/// ticks. Without the predictor the two were within 1 %. Neither may stop,
-/// or it is not a comparison. If a design makes the switching pay more, or
-/// not at all, this is the test whose claim changes.
+/// physical world, with the gait predictor and the repetitive correction and
+/// the outer loop tuned for the delay range, one LQR for the mean human is
+/// within 3 % of the five-mode design at the design's delay and one tick
+/// more: measured on these 4 subjects × 20 s (see the printed figures:
+/// 0.998 and 0.994), and on the medians of 20 subjects × 60 s (0.86 against
+/// 0.86 Nm at one tick, 1.26 against 1.22 at two, 1.91 against 1.83 at
+/// three). Before the repetitive correction the five modes won 4 % at one
+/// tick and nothing at two; without the predictor either, nothing anywhere.
+/// Neither may stop, or it is not a comparison. If a design makes the
+/// switching pay more, or cost, this is the test whose claim changes.
 #[test]
-fn switching_between_modes_buys_a_few_per_cent_on_the_physical_world() {
+fn switching_between_modes_buys_at_most_a_few_per_cent_on_the_physical_world() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains/paper-physical.toml");
     let subject = exo_synth::params::Subject::load(&path).unwrap();
     let g = paper_gains();
@@ -210,19 +212,33 @@ fn switching_between_modes_buys_a_few_per_cent_on_the_physical_world() {
     let lineup = exo_lab::simulate::lineup(&g, Some(&subject), &mut notes);
     let single = lineup.iter().find(|e| e.name == "single-mode").unwrap_or_else(|| panic!("no single-mode ablation: {notes:?}"));
     assert_eq!(single.gains.modes.len(), 1, "the ablation has one mode");
-    let (mut sum_markovian, mut sum_single) = (0.0, 0.0);
-    for seed in 1..=4 {
-        let setup = Setup::new(Experiment::Gait, 20.0, seed);
-        let m = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
-        let s = run(&g, &single.gains, &setup, single.actuation);
-        assert!(m.stop.is_none() && s.stop.is_none(), "seed {seed}: a run stopped: {:?} {:?}", m.stop, s.stop);
-        println!("seed {seed}: τ_i RMS markovian {:.3} Nm, single-mode {:.3} Nm", m.metrics.tau_i.rms(), s.metrics.tau_i.rms());
-        sum_markovian += m.metrics.tau_i.rms();
-        sum_single += s.metrics.tau_i.rms();
+    let design = g.actuator.command_delay_ticks;
+    let ratio = |delay: u8| {
+        let (mut sum_markovian, mut sum_single) = (0.0, 0.0);
+        for seed in 1..=4 {
+            let setup = Setup { delay_ticks: Some(delay), ..Setup::new(Experiment::Gait, 20.0, seed) };
+            let m = run(&g, &g, &setup, Actuation::Runtime(ControllerKind::Markovian));
+            let s = run(&g, &single.gains, &setup, single.actuation);
+            assert!(m.stop.is_none() && s.stop.is_none(), "seed {seed}, {delay} ticks: a run stopped: {:?} {:?}", m.stop, s.stop);
+            println!(
+                "seed {seed}, {delay} ticks: τ_i RMS markovian {:.3} Nm, single-mode {:.3} Nm",
+                m.metrics.tau_i.rms(),
+                s.metrics.tau_i.rms()
+            );
+            sum_markovian += m.metrics.tau_i.rms();
+            sum_single += s.metrics.tau_i.rms();
+        }
+        let ratio = sum_single / sum_markovian;
+        println!("{delay} ticks: single-mode / markovian: {ratio:.3}");
+        ratio
+    };
+    for delay in [design, design + 1] {
+        let r = ratio(delay);
+        assert!(
+            (0.97..1.03).contains(&r),
+            "single-mode / markovian τ_i RMS = {r:.3} at {delay} ticks: the switching's worth changed; update the claim"
+        );
     }
-    let ratio = sum_single / sum_markovian;
-    println!("single-mode / markovian: {ratio:.3}");
-    assert!((1.02..1.15).contains(&ratio), "single-mode / markovian τ_i RMS = {ratio:.3}: the switching's worth changed; update the claim");
 }
 
 /// Out of the sagittal plane (#18): the hip ad/abducts ±0.09 rad per stride
