@@ -20,10 +20,24 @@ echo "== firmware: host tests of its logic (recording, telemetry framing)"
 cargo test -q -p exo-firmware
 echo "== firmware: the STM32G474 image (embassy, FDCAN, gains partition, watchdog)"
 cargo build --release -q -p exo-firmware-stm32g4 --target $T
+if ! { command -v arm-none-eabi-nm && command -v arm-none-eabi-size; } >/dev/null && ! { command -v llvm-nm && command -v llvm-size; } >/dev/null; then
+  echo "firmware: installing binutils-arm-none-eabi (nm, size)" >&2
+  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq binutils-arm-none-eabi >/dev/null
+fi
 size=$(command -v arm-none-eabi-size || command -v llvm-size || true)
 if [ -n "$size" ]; then
   $size target/$T/release/exo-firmware-stm32g4 | awk 'NR==2 {printf "stm32g4: flash=%d ram=%d (text %d, data %d, bss %d)\n", $1+$2, $2+$3, $1, $2, $3}'
 fi
+# defmt formats the log's numbers on the host: core's float formatting
+# (17 KB) in the image means some path formats an f32 on the target (f32's
+# clamp panics with both bounds formatted: runtime/src/bus/canopen.rs).
+nm=$(command -v arm-none-eabi-nm || command -v llvm-nm)
+if $nm -C target/$T/release/exo-firmware-stm32g4 | grep -q 'core::fmt::float'; then
+  echo "stm32g4: core's float formatting is linked into the image; find the f32 formatted on the target"
+  exit 1
+fi
+echo "stm32g4: no float formatting in the image"
 echo "== firmware: the QEMU check (Cortex-M4F, bit for bit against the host)"
 ./qemu-check.sh
 echo "== firmware: its UART telemetry decodes (telemetry.py on the replay's stream)"

@@ -273,12 +273,23 @@ pub fn is_disabled(state: DriveState) -> bool {
 }
 
 /// Motor velocity [rad/s] → setpoint [rpm], rounded, saturated to `max_rad_s`;
-/// a non-finite request gives 0.
+/// a non-finite request or limit gives 0.
 pub fn rpm_setpoint(rad_s: f32, max_rad_s: f32) -> i32 {
-    if !rad_s.is_finite() {
+    let max = max_rad_s.abs();
+    if !rad_s.is_finite() || !max.is_finite() {
         return 0;
     }
-    let clamped = rad_s.clamp(-max_rad_s.abs(), max_rad_s.abs());
+    // Comparisons, not f32::clamp: clamp's panic (a NaN bound) formats both
+    // bounds, which links all of core's float formatting (17 KB) into the
+    // STM32 image, though a finite bound can never take that path; both
+    // operands are finite here, so no NaN rule is needed either.
+    let clamped = if rad_s > max {
+        max
+    } else if rad_s < -max {
+        -max
+    } else {
+        rad_s
+    };
     libm::roundf(clamped * 60.0 / (2.0 * core::f32::consts::PI)) as i32
 }
 
@@ -505,7 +516,11 @@ mod tests {
         // 1000 rpm = 104.72 rad/s.
         assert_eq!(rpm_setpoint(104.719_76, 600.0), 1000);
         assert_eq!(rpm_setpoint(1e6, 600.0), rpm_setpoint(600.0, 600.0), "clamped to the limit");
+        assert_eq!(rpm_setpoint(-1e6, 600.0), rpm_setpoint(-600.0, 600.0), "clamped to the limit, below too");
         assert_eq!(rpm_setpoint(f32::NAN, 600.0), 0);
+        // A limit that is not a number stops the motor: it neither panics nor lets any speed through.
+        assert_eq!(rpm_setpoint(100.0, f32::NAN), 0);
+        assert_eq!(rpm_setpoint(100.0, f32::INFINITY), 0);
         assert!((rad_s_of_rpm(1000) - 104.719_76).abs() < 1e-3);
     }
 
