@@ -59,9 +59,9 @@ enum Command {
         json: bool,
     },
     /// Run `simulate` and write a folder a person can open: README.md with the
-    /// tables, report.json, the time course of each controller (torques,
-    /// velocities, command, modes; the paper's Figs. 3–5) and per-phase bars,
-    /// as SVG and PNG.
+    /// tables, report.json, the time course of each controller (torques, the
+    /// learnt terms of τ_r desired, velocities, command, modes; the paper's
+    /// Figs. 3–5) and per-phase bars, as SVG and PNG.
     Report {
         /// Subject parameter file (.toml) or artifact (.gains).
         file: PathBuf,

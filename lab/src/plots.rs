@@ -102,7 +102,7 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
-    let areas = root.split_evenly((4, 1));
+    let areas = root.split_evenly((5, 1));
     panel(
         &areas[0],
         samples,
@@ -110,10 +110,17 @@ where
         "Nm",
         &[("τ_i", &|s| s.tau_i), ("τ_r", &|s| s.tau_r), ("τ_r desired", &|s| s.tau_r_desired)],
     )?;
-    panel(&areas[1], samples, "knee velocities", "rad/s", &[("human φ̇_h", &|s| s.dphi_h), ("robot φ̇_r", &|s| s.dphi_r)])?;
-    panel(&areas[2], samples, "motor command", "rad/s", &[("ω command", &|s| s.command)])?;
     panel(
-        &areas[3],
+        &areas[1],
+        samples,
+        "the learnt terms of τ_r desired",
+        "Nm",
+        &[("gait predictor's feed-forward", &|s| s.tau_r_predicted), ("repetitive correction", &|s| s.tau_r_repetitive)],
+    )?;
+    panel(&areas[2], samples, "knee velocities", "rad/s", &[("human φ̇_h", &|s| s.dphi_h), ("robot φ̇_r", &|s| s.dphi_r)])?;
+    panel(&areas[3], samples, "motor command", "rad/s", &[("ω command", &|s| s.command)])?;
+    panel(
+        &areas[4],
         samples,
         "Markov mode (0 = LR … 4 = TSW)",
         "mode",
@@ -126,8 +133,8 @@ where
 /// The time course of one run, as `stem.svg` and `stem.png`.
 pub fn write_timeline(dir: &Path, stem: &str, name: &str, samples: &[Sample]) -> Result<()> {
     load_font()?;
-    timeline(SVGBackend::new(&dir.join(format!("{stem}.svg")), (1100, 1000)).into_drawing_area(), name, samples)?;
-    timeline(BitMapBackend::new(&dir.join(format!("{stem}.png")), (1100, 1000)).into_drawing_area(), name, samples)?;
+    timeline(SVGBackend::new(&dir.join(format!("{stem}.svg")), (1100, 1250)).into_drawing_area(), name, samples)?;
+    timeline(BitMapBackend::new(&dir.join(format!("{stem}.png")), (1100, 1250)).into_drawing_area(), name, samples)?;
     Ok(())
 }
 

@@ -939,6 +939,8 @@ pub fn run_mcap(samples: &[experiment::Sample]) -> Result<Vec<u8>, String> {
             tau_i_nm: s.tau_i as f32,
             tau_r_nm: s.tau_r as f32,
             tau_r_desired_nm: Some(s.tau_r_desired as f32),
+            tau_r_predicted_nm: Some(s.tau_r_predicted as f32),
+            tau_r_repetitive_nm: Some(s.tau_r_repetitive as f32),
             motor_velocity_rad_s: s.motor_velocity as f32,
             command_rad_s: s.command as f32,
             link_velocity_rad_s: s.dphi_r as f32,

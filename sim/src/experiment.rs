@@ -40,6 +40,10 @@ pub struct Sample {
     pub tau_i: f64,
     pub tau_r: f64,
     pub tau_r_desired: f64,
+    /// Its learnt terms [Nm]: the gait predictor's feed-forward and the
+    /// repetitive correction (runtime/src/core/control.rs).
+    pub tau_r_predicted: f64,
+    pub tau_r_repetitive: f64,
     pub phi_h: f64,
     pub phi_r: f64,
     pub dphi_h: f64,
@@ -259,6 +263,8 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
                 tau_i,
                 tau_r: p.spring_torque(&s),
                 tau_r_desired: out.telemetry.control.tau_r_desired as f64,
+                tau_r_predicted: out.telemetry.control.predicted as f64,
+                tau_r_repetitive: out.telemetry.control.repetitive as f64,
                 phi_h: s.phi_h,
                 phi_r: s.phi_r,
                 dphi_h: s.dphi_h,

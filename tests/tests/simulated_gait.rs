@@ -107,6 +107,36 @@ fn the_repetitive_correction_lowers_the_interaction_torque_most_in_swing() {
 }
 
 #[test]
+fn the_learnt_terms_of_tau_r_desired_are_reported_as_they_act() {
+    // The samples (and so the report's plot and the MCAP telemetry) carry
+    // the predictor's and the repetitive correction's terms of τ_r^d. Each
+    // is zero where it is off, bounded, and present once learnt; swapped or
+    // unwired, one of these fails.
+    let with = shipped_physical();
+    let mut raw = with.clone().into_inner();
+    raw.outer.repetitive_gain = 0.0;
+    let without = exo_runtime::CheckedGains::new(raw).unwrap();
+    let setup = Setup { record: true, ..Setup::new(Experiment::Gait, 25.0, 1) };
+    let a = run(&with, &with, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    let b = run(&with, &without, &setup, Actuation::Runtime(ControllerKind::Markovian));
+    assert!(a.stop.is_none() && b.stop.is_none(), "{:?} {:?}", a.stop, b.stop);
+    let rms = |r: &exo_sim::experiment::Run, f: fn(&exo_sim::experiment::Sample) -> f64| {
+        let late: Vec<f64> = r.samples.iter().filter(|s| s.t > 18.0).map(f).collect();
+        (late.iter().map(|x| x * x).sum::<f64>() / late.len() as f64).sqrt()
+    };
+    let (rep_a, pred_a) = (rms(&a, |s| s.tau_r_repetitive), rms(&a, |s| s.tau_r_predicted));
+    let (rep_b, pred_b) = (rms(&b, |s| s.tau_r_repetitive), rms(&b, |s| s.tau_r_predicted));
+    println!(
+        "RMS after 18 s: repetitive {rep_a:.3} / {rep_b:.3} Nm, predicted {pred_a:.3} / {pred_b:.3} Nm (with / without the correction)"
+    );
+    assert!(b.samples.iter().all(|s| s.tau_r_repetitive == 0.0), "the correction is off in the twin, and reported");
+    assert!(rep_a > 0.1 && pred_a > 0.1 && pred_b > 0.1, "learnt terms missing: {rep_a} {pred_a} {pred_b}");
+    let bound = with.outer.repetitive_max_nm as f64;
+    assert!(a.samples.iter().all(|s| s.tau_r_repetitive.abs() <= bound + 1e-6), "the correction beyond its bound");
+    assert!(a.samples.iter().filter(|s| !s.running).all(|s| s.tau_r_repetitive == 0.0), "a learnt term before arming");
+}
+
+#[test]
 fn the_admittance_loops_knee_rate_lowers_the_pids_interaction_torque() {
     // #12's admittance ablation: the PID's τ_i feedback around a fraction of
     // the wearer's knee rate, against the same feedback without it. A wrong

@@ -164,6 +164,11 @@ pub struct ControlOutput {
     pub unlimited: f32,
     /// Desired SEA torque of eq. (18) [Nm] (Markovian only).
     pub tau_r_desired: f32,
+    /// The learnt terms of `tau_r_desired` [Nm] (Markovian only; 0 until
+    /// learnt): the gait predictor's feed-forward and the repetitive
+    /// correction, so what the learning adds can be watched.
+    pub predicted: f32,
+    pub repetitive: f32,
     /// Filtered dτ_i/dt [Nm/s].
     pub dtau_i: f32,
     /// The state vector used (Markovian only).
@@ -259,7 +264,7 @@ impl Controller {
                 let repetitive = if m.repetitive.is_finite() { m.repetitive } else { 0.0 };
                 let tau_r_desired =
                     -o.interaction_gain * feedback + o.link_feedforward * link - o.gravity_feedforward * hanging + predicted + repetitive;
-                self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &limits)
+                ControlOutput { predicted, repetitive, ..self.inner(g, mode, m, tau_r_desired, dtau_i, dtau_r, &limits) }
             }
             ControllerKind::Pid => self.pid(g, m, dtau_i, 0.0, &limits),
             ControllerKind::Admittance { velocity_feedforward } => {
@@ -336,7 +341,7 @@ impl Controller {
             self.integral += step;
         }
         self.sent(command);
-        ControlOutput { command, unlimited, tau_r_desired, dtau_i, x, limited }
+        ControlOutput { command, unlimited, tau_r_desired, dtau_i, x, limited, ..ControlOutput::default() }
     }
 
     /// The PID on τ_i around a motor velocity `feedforward` [rad/s] (0: the
@@ -354,7 +359,7 @@ impl Controller {
             self.integral += step;
         }
         self.sent(command);
-        ControlOutput { command, unlimited, tau_r_desired: 0.0, dtau_i, x: [0.0; STATE_DIM], limited }
+        ControlOutput { command, unlimited, dtau_i, limited, ..ControlOutput::default() }
     }
 }
 

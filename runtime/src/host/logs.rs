@@ -167,6 +167,8 @@ pub fn telemetry_message(
         tau_i_nm: t.measured.tau_i,
         tau_r_nm: t.measured.tau_r,
         tau_r_desired_nm: Some(t.control.tau_r_desired),
+        tau_r_predicted_nm: Some(t.control.predicted),
+        tau_r_repetitive_nm: Some(t.control.repetitive),
         motor_velocity_rad_s: t.measured.motor_velocity,
         command_rad_s: out.command,
         link_velocity_rad_s: t.measured.dphi_r,

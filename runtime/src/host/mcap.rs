@@ -39,6 +39,12 @@ pub struct TelemetryMessage {
     /// The cascade's SEA torque demand (none in the world's own log, exo-nodes).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tau_r_desired_nm: Option<f32>,
+    /// Its learnt terms: the gait predictor's feed-forward and the
+    /// repetitive correction (none where `tau_r_desired_nm` is none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tau_r_predicted_nm: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tau_r_repetitive_nm: Option<f32>,
     pub motor_velocity_rad_s: f32,
     pub command_rad_s: f32,
     pub link_velocity_rad_s: f32,
@@ -59,6 +65,7 @@ const TELEMETRY_SCHEMA: &str = r#"{"title":"exo.Telemetry","type":"object","prop
 "drive_link":{"type":"string"},"drive_state":{"type":"string"},"phase":{"type":"integer"},"mode":{"type":"integer"},
 "true_phase":{"type":"integer"},"knee_angle_rad":{"type":"number"},"knee_velocity_rad_s":{"type":"number"},
 "tau_i_nm":{"type":"number"},"tau_r_nm":{"type":"number"},"tau_r_desired_nm":{"type":"number"},
+"tau_r_predicted_nm":{"type":"number"},"tau_r_repetitive_nm":{"type":"number"},
 "motor_velocity_rad_s":{"type":"number"},"command_rad_s":{"type":"number"},"link_velocity_rad_s":{"type":"number"}},
 "required":["t_s","leg","supervisor","reason","drive_link","drive_state","phase","mode","knee_angle_rad",
 "knee_velocity_rad_s","tau_i_nm","tau_r_nm","motor_velocity_rad_s","command_rad_s","link_velocity_rad_s"]}"#;

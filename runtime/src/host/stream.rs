@@ -78,6 +78,8 @@ mod tests {
             tau_i_nm: 0.5,
             tau_r_nm: 3.0,
             tau_r_desired_nm: Some(3.1),
+            tau_r_predicted_nm: Some(0.4),
+            tau_r_repetitive_nm: Some(-0.2),
             motor_velocity_rad_s: 120.0,
             command_rad_s: 121.0,
             link_velocity_rad_s: 0.8,

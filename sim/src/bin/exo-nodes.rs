@@ -160,6 +160,8 @@ fn run(args: &Args) -> Result<(), String> {
                 tau_i_nm: p.interaction_torque(st) as f32,
                 tau_r_nm: p.spring_torque(st) as f32,
                 tau_r_desired_nm: None,
+                tau_r_predicted_nm: None,
+                tau_r_repetitive_nm: None,
                 motor_velocity_rad_s: (p.n_r * st.dphi_w) as f32,
                 command_rad_s: nodes.setpoint_rad_s() as f32,
                 link_velocity_rad_s: st.dphi_r as f32,
