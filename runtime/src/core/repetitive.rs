@@ -265,6 +265,30 @@ mod tests {
     }
 
     #[test]
+    fn what_is_no_longer_confirmed_leaks_away_at_two_per_cent_a_stride() {
+        // Learnt, then strides of no error at all (τ_i = 0: nothing to learn):
+        // each bin's updates weigh 2 a stride (the centre's 0.5 on its two
+        // ticks, the neighbours' 0.25 on four), so it keeps 0.99² ≈ 98 %
+        // a stride, 0.98²⁰ ≈ 0.67 after 20. Without the leak it would keep all.
+        let d = |k: usize| 2.0 * (k as f32 / 280.0 * core::f32::consts::TAU).sin() + 1.0;
+        let mut r = RepetitiveCorrection::new();
+        walk::<30>(&mut r, &TUNING, (168, 112), 4, d);
+        let size = |r: &RepetitiveCorrection| r.stance.iter().chain(&r.swing).map(|&v| (v as f32).abs()).sum::<f32>();
+        let learnt = size(&r);
+        assert!(learnt > 0.0);
+        for _ in 0..20 {
+            for k in 0..280 {
+                r.update(&TUNING, 0.0, TS, &event(k == 0, k == 168), true);
+            }
+        }
+        let kept = size(&r) / learnt;
+        // The design's 1 % a unit of weight (LEAK's doc), not LEAK itself:
+        // a leak changed or gone must fail here.
+        let expected = 0.99f32.powi(2 * 20);
+        assert!((kept - expected).abs() < 0.05, "kept {kept} of what was learnt, expected {expected}");
+    }
+
+    #[test]
     fn the_correction_stays_within_its_bound() {
         // A disturbance the bound cannot cancel: the correction saturates at
         // the bound, never beyond, and τ_i stays d − bound.
