@@ -20,20 +20,21 @@ echo "== firmware: host tests of its logic (recording, telemetry framing)"
 cargo test -q -p exo-firmware
 echo "== firmware: the STM32G474 image (embassy, FDCAN, gains partition, watchdog)"
 cargo build --release -q -p exo-firmware-stm32g4 --target $T
-if ! { command -v arm-none-eabi-nm && command -v arm-none-eabi-size; } >/dev/null && ! { command -v llvm-nm && command -v llvm-size; } >/dev/null; then
+# nm and size: binutils-arm-none-eabi's, or llvm's (each package has both).
+if ! command -v arm-none-eabi-size >/dev/null && ! command -v llvm-size >/dev/null; then
   echo "firmware: installing binutils-arm-none-eabi (nm, size)" >&2
   SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
   $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq binutils-arm-none-eabi >/dev/null
 fi
-size=$(command -v arm-none-eabi-size || command -v llvm-size || true)
-if [ -n "$size" ]; then
-  $size target/$T/release/exo-firmware-stm32g4 | awk 'NR==2 {printf "stm32g4: flash=%d ram=%d (text %d, data %d, bss %d)\n", $1+$2, $2+$3, $1, $2, $3}'
-fi
+size=$(command -v arm-none-eabi-size || command -v llvm-size)
+nm=$(command -v arm-none-eabi-nm || command -v llvm-nm)
+$size target/$T/release/exo-firmware-stm32g4 | awk 'NR==2 {printf "stm32g4: flash=%d ram=%d (text %d, data %d, bss %d)\n", $1+$2, $2+$3, $1, $2, $3}'
 # defmt formats the log's numbers on the host: core's float formatting
 # (17 KB) in the image means some path formats an f32 on the target (f32's
 # clamp panics with both bounds formatted: runtime/src/bus/canopen.rs).
-nm=$(command -v arm-none-eabi-nm || command -v llvm-nm)
-if $nm -C target/$T/release/exo-firmware-stm32g4 | grep -q 'core::fmt::float'; then
+# grep reads all of nm's output: with -q it would stop at the first match,
+# nm would die of SIGPIPE, and under pipefail the match would not count.
+if $nm -C target/$T/release/exo-firmware-stm32g4 | grep 'core::fmt::float' >/dev/null; then
   echo "stm32g4: core's float formatting is linked into the image; find the f32 formatted on the target"
   exit 1
 fi
