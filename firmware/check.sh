@@ -5,6 +5,7 @@
 # (qemu-check.sh). Installs the thumbv7em-none-eabihf target when missing.
 set -euo pipefail
 cd "$(dirname "$0")"
+. ../scripts/lib/apt.sh
 T=thumbv7em-none-eabihf
 rustup target list --installed | grep -qx $T || rustup target add $T
 echo "== firmware: fmt, clippy -D warnings"
@@ -22,9 +23,7 @@ echo "== firmware: the STM32G474 image (embassy, FDCAN, gains partition, watchdo
 cargo build --release -q -p exo-firmware-stm32g4 --target $T
 # nm and size: binutils-arm-none-eabi's, or llvm's (each package has both).
 if ! command -v arm-none-eabi-size >/dev/null && ! command -v llvm-size >/dev/null; then
-  echo "firmware: installing binutils-arm-none-eabi (nm, size)" >&2
-  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
-  $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq binutils-arm-none-eabi >/dev/null
+  apt_install firmware "nm and size for the image" binutils-arm-none-eabi
 fi
 size=$(command -v arm-none-eabi-size || command -v llvm-size)
 nm=$(command -v arm-none-eabi-nm || command -v llvm-nm)

@@ -7,12 +7,8 @@
 # thumbv7em-none-eabihf target when missing.
 set -euo pipefail
 cd "$(dirname "$0")"
-SUDO=""
-if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
-if ! command -v qemu-system-arm >/dev/null; then
-  echo "qemu-check: installing qemu-system-arm" >&2
-  $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq qemu-system-arm >/dev/null
-fi
+. ../scripts/lib/apt.sh
+command -v qemu-system-arm >/dev/null || apt_install qemu-check "the Cortex-M4F machine" qemu-system-arm
 rustup target list --installed | grep -qx thumbv7em-none-eabihf || rustup target add thumbv7em-none-eabihf
 
 # Budgets on a Cortex-M4F (#16). KNOWN_OVER lists the budgets the firmware

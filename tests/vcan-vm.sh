@@ -30,6 +30,7 @@ cd "$(dirname "$0")/.."
 root=$PWD
 work=$root/target/vcan-vm
 mkdir -p "$work"
+. scripts/lib/apt.sh
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 
@@ -38,11 +39,7 @@ command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
 # A static busybox (ldd fails on it, so its status must not fail the pipe).
 { ldd /bin/busybox 2>&1 || true; } | grep -q "not a dynamic" || need+=(busybox-static)
 command -v cpio >/dev/null || need+=(cpio)
-if ((${#need[@]})); then
-  echo "vcan-vm: installing ${need[*]}" >&2
-  $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
-fi
+apt_install vcan-vm "the VM, its initramfs' busybox and cpio" "${need[@]}"
 python3 -c "import can, cantools, canopen, mcap, jsonschema" 2>/dev/null || {
   echo "vcan-vm: installing python-can, cantools, canopen, mcap, jsonschema (PyPI) for the candump and MCAP checks" >&2
   pkgs="python-can cantools canopen mcap jsonschema"
