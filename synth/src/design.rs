@@ -11,6 +11,7 @@ use crate::spectral;
 use crate::structure::{self, ModeReport, Split};
 use crate::uncertainty::{self, ModeUncertainty, Param};
 use exo_runtime::core::settings::Method;
+use rayon::prelude::*;
 use std::fmt;
 use std::time::{Duration, Instant};
 
@@ -515,27 +516,34 @@ fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &l
     }
     let s = syn.subject;
     let vertices = uncertainty::vertices(&an.ranges);
+    // Each vertex on its own (on all cores): the decrease of the certificate's
+    // P_a on the vertex system, which proves it mean-square stable (coupled
+    // Lyapunov) when positive; otherwise its own radius decides.
+    let outcomes: Vec<(f64, Option<f64>)> = vertices
+        .par_iter()
+        .map(|vertex| {
+            let closed: Vec<Mat> = an
+                .phys
+                .iter()
+                .zip(k)
+                .map(|(p, k)| {
+                    let d = model::discrete(&uncertainty::perturbed(p, vertex), s.model.variant, s.model.ts_s);
+                    let (f, b) = an.split.reduce(&d.f, &d.b);
+                    &f + &b.matmul(k)
+                })
+                .collect();
+            let (decrease, _) = lmi::verify(cert, &closed, &syn.chain, None, scale);
+            (decrease, (!(decrease > 0.0)).then(|| spectral::mss_radius(&closed, &syn.chain)))
+        })
+        .collect();
+    // In the vertices' order: the first that fails is the one named.
     let mut check = VertexCheck { count: vertices.len(), covered: 0, worst_decrease: f64::INFINITY, worst_radius: 0.0 };
-    for vertex in &vertices {
-        let closed: Vec<Mat> = an
-            .phys
-            .iter()
-            .zip(k)
-            .map(|(p, k)| {
-                let d = model::discrete(&uncertainty::perturbed(p, vertex), s.model.variant, s.model.ts_s);
-                let (f, b) = an.split.reduce(&d.f, &d.b);
-                &f + &b.matmul(k)
-            })
-            .collect();
-        // A positive decrease of the certificate's P_a proves the vertex system
-        // mean-square stable (coupled Lyapunov); otherwise its own radius decides.
-        let (decrease, _) = lmi::verify(cert, &closed, &syn.chain, None, scale);
+    for (vertex, (decrease, radius)) in vertices.iter().zip(outcomes) {
         check.worst_decrease = check.worst_decrease.min(decrease);
-        if decrease > 0.0 {
+        let Some(radius) = radius else {
             check.covered += 1;
             continue;
-        }
-        let radius = spectral::mss_radius(&closed, &syn.chain);
+        };
         check.worst_radius = check.worst_radius.max(radius);
         if !(radius < 1.0) {
             let describe = vertex.iter().map(|(p, r)| format!("{}{:+.0}%", p.name(), r * 100.0)).collect::<Vec<_>>().join(" ");
@@ -549,6 +557,11 @@ fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &l
         }
     }
     Ok(Some(check))
+}
+
+/// A scoped thread's result; its panic goes on in the caller's thread.
+fn joined<T>(handle: std::thread::ScopedJoinHandle<'_, T>) -> T {
+    handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
 }
 
 /// Compile and prove a subject. Returns a design only if every proof passed.
@@ -613,8 +626,13 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
 
     let closed = syn.closed_loops(&solution.k);
     let closed_f32 = syn.closed_loops(&k_red_f32);
-    let mss_radius = spectral::mss_radius(&closed, &syn.chain);
-    let mss_radius_f32 = spectral::mss_radius(&closed_f32, &syn.chain);
+    // The proofs run on two threads (the build's wall time is mostly the
+    // robust SDP); each failure is reported in the order of the proofs below,
+    // whichever thread finishes first, so the outcome is the same as in turn.
+    let (mss_radius, mss_radius_f32) = std::thread::scope(|scope| {
+        let f32_radius = scope.spawn(|| spectral::mss_radius(&closed_f32, &syn.chain));
+        (spectral::mss_radius(&closed, &syn.chain), joined(f32_radius))
+    });
     if !(mss_radius < 1.0) {
         return Err(DesignError::Proof {
             proof: "mean-square stability",
@@ -629,10 +647,6 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
             detail: format!("second-moment spectral radius {mss_radius_f32:.6} ≥ 1 with the gains rounded to f32"),
         });
     }
-    // Mean-square stable (above), so a coupled Lyapunov certificate exists:
-    // not finding one can only be the solver's failure.
-    let nominal = lmi::certify(&closed, &syn.chain, None, &scale).map_err(|e| proof_error("coupled Lyapunov LMI", &syn.mode_names(), e))?;
-    let robust = robust_proof(&syn, &solution.k, &scale, "robust S-procedure LMI")?;
     // The shipped f32 gains: the f64 certificates are checked against them
     // directly; only if one no longer holds is a new certificate solved for.
     let unc_f32 = syn.closed_uncertainty(&k_red_f32);
@@ -640,17 +654,50 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
         let (m, _) = lmi::verify(cert, &closed_f32, &syn.chain, unc, &scale);
         (m > 0.0).then(|| lmi::Certificate { margin: m, ..cert.clone() })
     };
-    let nominal_f32 = match recheck(&nominal, None) {
-        Some(c) => c,
-        None => lmi::certify(&closed_f32, &syn.chain, None, &scale)
-            .map_err(|e| proof_error("coupled Lyapunov LMI (f32 gains)", &syn.mode_names(), e))?,
-    };
-    let robust_f32 = match recheck(&robust, unc_f32.as_deref()) {
-        Some(c) => c,
-        None => robust_proof(&syn, &k_red_f32, &scale, "robust S-procedure LMI (f32 gains)")?,
-    };
-    let vertices = check_vertices(&syn, &k_red_f32, &robust_f32, &scale)?;
-    let limits = crate::envelope::nominal(&syn, &closed_f32, &k_red_f32);
+    let (robust_side, nominal_side, limits, carried) = std::thread::scope(|scope| {
+        // The robust certificate, then (if there is one) its f32 check, the
+        // vertices and the certified scale.
+        let robust_side = scope.spawn(|| {
+            robust_proof(&syn, &solution.k, &scale, "robust S-procedure LMI").map(|robust| {
+                let rest = (|| {
+                    let robust_f32 = match recheck(&robust, unc_f32.as_deref()) {
+                        Some(c) => c,
+                        None => robust_proof(&syn, &k_red_f32, &scale, "robust S-procedure LMI (f32 gains)")?,
+                    };
+                    let vertices = check_vertices(&syn, &k_red_f32, &robust_f32, &scale)?;
+                    let gamma = match &unc_f32 {
+                        Some(u) => lmi::certified_scale(&robust_f32, &closed_f32, &syn.chain, u, &scale),
+                        None => f64::INFINITY,
+                    };
+                    Ok::<_, DesignError>((robust_f32, vertices, gamma))
+                })();
+                (robust, rest)
+            })
+        });
+        // Mean-square stable (above), so a coupled Lyapunov certificate exists:
+        // not finding one can only be the solver's failure.
+        let nominal_side = lmi::certify(&closed, &syn.chain, None, &scale)
+            .map_err(|e| proof_error("coupled Lyapunov LMI", &syn.mode_names(), e))
+            .map(|nominal| {
+                let nominal_f32 = match recheck(&nominal, None) {
+                    Some(c) => Ok(c),
+                    None => lmi::certify(&closed_f32, &syn.chain, None, &scale)
+                        .map_err(|e| proof_error("coupled Lyapunov LMI (f32 gains)", &syn.mode_names(), e)),
+                };
+                (nominal, nominal_f32)
+            });
+        let limits = crate::envelope::nominal(&syn, &closed_f32, &k_red_f32);
+        let f: Vec<Mat> = syn.systems.iter().map(|s| s.f.clone()).collect();
+        let g: Vec<Mat> = syn.systems.iter().map(|s| s.b.clone()).collect();
+        let carried = crate::carried::make(&f, &g, &analysis.split.kept, scale.t(), &syn.chain, &k_f32);
+        (joined(robust_side), nominal_side, limits, carried)
+    });
+    // In the order of the proofs: nominal, robust, nominal on the f32 gains,
+    // then robust on them and the vertices.
+    let (nominal, nominal_f32) = nominal_side?;
+    let (robust, robust_rest) = robust_side?;
+    let nominal_f32 = nominal_f32?;
+    let (robust_f32, vertices, gamma) = robust_rest?;
     if !limits.exceeded().is_empty() && !feasibility.simulation_only {
         return Err(DesignError::Proof {
             proof: "limit check (the declared gait with the shipped gains)",
@@ -658,13 +705,7 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
             detail: format!("{} (set actuator.simulation_only = true to build it for the simulator only)", limits.explain()),
         });
     }
-    let gamma = match &unc_f32 {
-        Some(u) => lmi::certified_scale(&robust_f32, &closed_f32, &syn.chain, u, &scale),
-        None => f64::INFINITY,
-    };
-    let f: Vec<Mat> = syn.systems.iter().map(|s| s.f.clone()).collect();
-    let g: Vec<Mat> = syn.systems.iter().map(|s| s.b.clone()).collect();
-    let carried = crate::carried::make(&f, &g, &analysis.split.kept, scale.t(), &syn.chain, &k_f32).map_err(|e| DesignError::Proof {
+    let carried = carried.map_err(|e| DesignError::Proof {
         proof: "load-time proof (the certificate the artifact carries)",
         mode: None,
         detail: e.to_string(),
