@@ -17,6 +17,7 @@ use exo_runtime::CheckedGains;
 /// The wearer starts to move this long after the operator armed [s].
 pub const WALK_AFTER_ARM_S: f64 = 0.5;
 
+#[derive(Clone)]
 pub struct Scene {
     pub subject: Subject,
     motion: Motion,

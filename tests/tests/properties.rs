@@ -1,6 +1,9 @@
 //! Property tests (proptest, with shrinking): the artifact decoder never
 //! panics, encode → decode round-trips, and whatever the inputs the
 //! supervisor and the whole tick never let a command beyond the limits out.
+//! The tick's test here starts from a new leg, which its 150 ticks never
+//! settle far enough to arm (`estimator.settle_s` is 10 s): a running leg
+//! under hostile inputs is `hostile_running.rs`'s.
 
 use exo_runtime::core::artifact::MAX_ARTIFACT_LEN;
 use exo_runtime::core::control::{ControllerKind, Measured};
