@@ -516,7 +516,11 @@ pub fn render(r: &Report) -> String {
         }
         let _ = writeln!(out);
         if let Some(s) = &c.first_stop {
-            let _ = writeln!(out, "  STOPPED by the supervisor in {} run(s), first at {:.2} s: {}", c.stopped_subjects, s.t_s, s.reason);
+            let _ = writeln!(
+                out,
+                "  STOPPED by the supervisor in {} run(s), first at {:.2} s: {} (the figures above count a stopped run's time after its stop, the motor off)",
+                c.stopped_subjects, s.t_s, s.reason
+            );
         }
     }
     for n in &r.notes {
