@@ -314,7 +314,8 @@ fn cmd_report(file: &Path, dir: &Path, sim: &SimArgs, window: f64, out: &mut Out
     plots::load_font().map_err(|e| input(e.to_string()))?;
     let (gains, entries, mut r) = simulate_file(file, sim, false)?;
     if sim.experiment == ExperimentArg::Gait {
-        r.delay_sweep = simulate::delay_sweep(&gains, &sim.setup()?);
+        let sweep = simulate::delay_sweep(&gains, &sim.setup()?);
+        simulate::add_delay_sweep(&mut r, sweep);
     }
     std::fs::create_dir_all(dir).map_err(|e| input(format!("{}: cannot create: {e}", dir.display())))?;
     let fail = |what: &str, e: &dyn std::fmt::Display| input(format!("{}: cannot write {what}: {e}", dir.display()));

@@ -32,10 +32,23 @@ pub const PAPER_MARKOVIAN: [[f64; 4]; 5] = [
     [0.11, 0.01, -0.15, 0.25],
 ];
 
-/// The bars for the gait protocol under mismatch.
-pub const BAR_TAU_I_MEAN: f64 = 0.5;
-pub const BAR_TAU_I_STD: f64 = 1.0;
+/// #12's bars for the Markovian controller in the gait protocol, in the
+/// default world (the actuator's command delay, ±20 % human mismatch,
+/// sensor noise, 60 s). τ_i RMS over the run (over many subjects, their
+/// median) [Nm]:
+pub const BAR_TAU_I_RMS: f64 = 2.0;
+/// In every phase: |mean τ_i| [Nm], std τ_i [Nm], |mean Δφ| [rad], and
+/// τ_i RMS at most this fraction of the file's tuned PID's in that phase.
+pub const BAR_TAU_I_MEAN: f64 = 1.0;
+pub const BAR_TAU_I_STD: f64 = 1.5;
 pub const BAR_DPHI_MEAN: f64 = 0.05;
+pub const BAR_PID_RATIO: f64 = 0.7;
+/// With 2 ticks of command delay: no stop, and τ_i RMS at most this many
+/// times the 1-tick figure; with 3: no stop (the delay sweep of `report`).
+pub const BAR_DELAY_2_RATIO: f64 = 1.5;
+/// #12's aims beyond the bars, in every phase [Nm]: reported, not required.
+pub const AIM_TAU_I_MEAN: f64 = 0.5;
+pub const AIM_TAU_I_STD: f64 = 1.0;
 
 /// One controller of the comparison.
 pub struct Entry {
@@ -274,8 +287,11 @@ pub struct Report {
     /// The Markovian run of the first subject at each command delay (`report` only).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub delay_sweep: Vec<DelayRow>,
+    /// #12's bars, a line each, and whether all hold; then its aims beyond them.
     pub bars: Vec<String>,
     pub bars_met: bool,
+    pub aims: Vec<String>,
+    pub aims_met: bool,
     /// What has no samples to judge (`controller phase`); a report with any
     /// is incomplete, and no command may pass it.
     pub no_data: Vec<String>,
@@ -382,7 +398,7 @@ pub fn report(entries: &[Entry], runs: &[Vec<(Metrics, Option<Stop>)>], setup: &
         controllers.insert(e.name.into(), serde_json::to_value(&s).expect("plain data serialises"));
         summaries.push((e.name, s));
     }
-    let (bars, bars_met) = check_bars(&summaries, setup.experiment);
+    let ((bars, bars_met), (aims, aims_met)) = check_bars(&summaries, setup.experiment);
     let no_data = missing_data(&summaries, setup.experiment);
     Report {
         world: World::of(&entries[0].gains, setup),
@@ -403,6 +419,8 @@ pub fn report(entries: &[Entry], runs: &[Vec<(Metrics, Option<Stop>)>], setup: &
         delay_sweep: Vec::new(),
         bars,
         bars_met,
+        aims,
+        aims_met,
         no_data,
     }
 }
@@ -421,36 +439,85 @@ fn missing_data(s: &[(&str, ControllerReport)], experiment: Experiment) -> Vec<S
     out
 }
 
-/// The bars, phase by phase, for the Markovian controller.
-fn check_bars(s: &[(&str, ControllerReport)], experiment: Experiment) -> (Vec<String>, bool) {
+/// A check's line: `pass`/`FAIL` (or, for an aim, `met`/`miss`), the phase
+/// (blank for the whole run) and what was compared.
+fn verdict(pass: bool, words: [&str; 2], phase: &str, text: String) -> String {
+    format!("{} {phase:4} {text}", if pass { words[0] } else { words[1] })
+}
+
+/// #12's bars (the lines and whether all hold) and its aims (the same) for
+/// the Markovian controller: no stop, the run's τ_i RMS, and phase by phase
+/// the mean, the spread, the misalignment and the ratio to the PID.
+fn check_bars(s: &[(&str, ControllerReport)], experiment: Experiment) -> ((Vec<String>, bool), (Vec<String>, bool)) {
     let get = |name: &str| s.iter().find(|(n, _)| *n == name).map(|(_, r)| r);
-    let (Some(m), Some(pid)) = (get("markovian"), get("pid")) else { return (vec![], false) };
-    let mut lines = Vec::new();
-    let mut ok = m.stopped_subjects == 0;
-    if m.stopped_subjects > 0 {
-        lines.push(format!("FAIL the supervisor stopped {} run(s)", m.stopped_subjects));
-    }
+    let (Some(m), Some(pid)) = (get("markovian"), get("pid")) else { return ((vec![], false), (vec![], false)) };
+    let (mut bars, mut aims) = (Vec::new(), Vec::new());
+    let (mut bars_met, mut aims_met) = (true, true);
+    let mut bar = |pass: bool, phase: &str, text: String| {
+        bars_met &= pass;
+        bars.push(verdict(pass, ["pass", "FAIL"], phase, text));
+    };
+    bar(m.stopped_subjects == 0, "", format!("the supervisor stopped {} run(s)", m.stopped_subjects));
+    let (rms, over) = match m.tau_i_rms_distribution {
+        Some([_, median, _]) => (median, "median over the subjects of "),
+        None => (m.tau_i_rms, ""),
+    };
+    bar(rms <= BAR_TAU_I_RMS, "", format!("{over}τ_i RMS {rms:.2} ≤ {BAR_TAU_I_RMS:.1}"));
     for (row, p) in m.phases.iter().zip(&pid.phases) {
         if row.samples == 0 || p.samples == 0 {
-            ok = false;
-            lines.push(format!("FAIL {:4} no samples to judge (a measured window too short, or a stopped run)", row.phase));
+            bar(false, &row.phase, "no samples to judge (a measured window too short, or a stopped run)".into());
+            aims_met = false;
             continue;
         }
-        let checks = [
-            (row.tau_i_mean.abs() <= BAR_TAU_I_MEAN, format!("|mean τ_i| {:.2} ≤ {BAR_TAU_I_MEAN}", row.tau_i_mean.abs())),
-            (row.tau_i_std <= BAR_TAU_I_STD, format!("std τ_i {:.2} ≤ {BAR_TAU_I_STD}", row.tau_i_std)),
-            (row.dphi_mean.abs() <= BAR_DPHI_MEAN, format!("|mean Δφ| {:.3} ≤ {BAR_DPHI_MEAN}", row.dphi_mean.abs())),
-            (row.tau_i_rms < p.tau_i_rms, format!("τ_i RMS {:.2} < PID {:.2}", row.tau_i_rms, p.tau_i_rms)),
-        ];
-        for (pass, text) in checks {
-            ok &= pass;
-            lines.push(format!("{} {:4} {text}", if pass { "pass" } else { "FAIL" }, row.phase));
+        let ratio = row.tau_i_rms / p.tau_i_rms;
+        bar(row.tau_i_mean.abs() <= BAR_TAU_I_MEAN, &row.phase, format!("|mean τ_i| {:.2} ≤ {BAR_TAU_I_MEAN:.1}", row.tau_i_mean.abs()));
+        bar(row.tau_i_std <= BAR_TAU_I_STD, &row.phase, format!("std τ_i {:.2} ≤ {BAR_TAU_I_STD:.1}", row.tau_i_std));
+        bar(row.dphi_mean.abs() <= BAR_DPHI_MEAN, &row.phase, format!("|mean Δφ| {:.3} ≤ {BAR_DPHI_MEAN}", row.dphi_mean.abs()));
+        bar(
+            ratio <= BAR_PID_RATIO,
+            &row.phase,
+            format!("τ_i RMS {:.2} = {ratio:.2} × PID's {:.2} ≤ {BAR_PID_RATIO:.1} ×", row.tau_i_rms, p.tau_i_rms),
+        );
+        for (pass, text) in [
+            (row.tau_i_mean.abs() <= AIM_TAU_I_MEAN, format!("|mean τ_i| {:.2} ≤ {AIM_TAU_I_MEAN:.1}", row.tau_i_mean.abs())),
+            (row.tau_i_std <= AIM_TAU_I_STD, format!("std τ_i {:.2} ≤ {AIM_TAU_I_STD:.1}", row.tau_i_std)),
+        ] {
+            aims_met &= pass;
+            aims.push(verdict(pass, ["met ", "miss"], &row.phase, text));
         }
     }
     if experiment == Experiment::Free {
-        lines.insert(0, "(the bars are stated for the gait protocol; shown here for reference)".into());
+        let note = "(the bars are stated for the gait protocol; shown here for reference)".to_string();
+        bars.insert(0, note.clone());
+        aims.insert(0, note);
     }
-    (lines, ok)
+    ((bars, bars_met), (aims, aims_met))
+}
+
+/// #12's delay bars on the delay sweep: with 2 ticks no stop and τ_i RMS at
+/// most [`BAR_DELAY_2_RATIO`] × the 1-tick figure, with 3 ticks no stop.
+/// Nothing when the sweep lacks a row.
+pub fn check_delay_bars(sweep: &[DelayRow]) -> Vec<(bool, String)> {
+    let at = |d: u8| sweep.iter().find(|r| r.delay_ticks == d);
+    let (Some(one), Some(two), Some(three)) = (at(1), at(2), at(3)) else { return vec![] };
+    let ratio = two.tau_i_rms / one.tau_i_rms;
+    vec![
+        (two.stop.is_none(), format!("2 ticks of delay: {}", if two.stop.is_none() { "no stop" } else { "stopped" })),
+        (
+            ratio <= BAR_DELAY_2_RATIO,
+            format!("2 ticks of delay: τ_i RMS {:.2} = {ratio:.2} × 1 tick's {:.2} ≤ {BAR_DELAY_2_RATIO} ×", two.tau_i_rms, one.tau_i_rms),
+        ),
+        (three.stop.is_none(), format!("3 ticks of delay: {}", if three.stop.is_none() { "no stop" } else { "stopped" })),
+    ]
+}
+
+/// The delay sweep's bars added to the report's (`report` only).
+pub fn add_delay_sweep(r: &mut Report, sweep: Vec<DelayRow>) {
+    for (pass, text) in check_delay_bars(&sweep) {
+        r.bars_met &= pass;
+        r.bars.push(verdict(pass, ["pass", "FAIL"], "", text));
+    }
+    r.delay_sweep = sweep;
 }
 
 /// The column of Table II a controller is shown beside: the paper's PID for
@@ -526,11 +593,23 @@ pub fn render(r: &Report) -> String {
     for n in &r.notes {
         let _ = writeln!(out, "\nnote: {n}");
     }
-    let _ = writeln!(out, "\nBars (gait, Markovian): {}", if r.bars_met { "all met" } else { "NOT all met" });
+    let _ = writeln!(out, "\n{}", bars_heading(r.bars_met));
     for b in &r.bars {
         let _ = writeln!(out, "  {b}");
     }
+    let _ = writeln!(out, "{}", aims_heading(r.aims_met));
+    for b in &r.aims {
+        let _ = writeln!(out, "  {b}");
+    }
     out
+}
+
+fn bars_heading(met: bool) -> String {
+    format!("Bars (#12, gait, Markovian): {}", if met { "all met" } else { "NOT all met" })
+}
+
+fn aims_heading(met: bool) -> String {
+    format!("Aims beyond the bars (#12, reported, not required): {}", if met { "all met" } else { "not all met" })
 }
 
 /// One point of the PID search.
@@ -676,8 +755,12 @@ pub fn markdown(r: &Report, source: &str, figures: &[String]) -> String {
         }
         let _ = writeln!(out);
     }
-    let _ = writeln!(out, "## Bars (gait, Markovian): {}\n", if r.bars_met { "all met" } else { "NOT all met" });
+    let _ = writeln!(out, "## {}\n", bars_heading(r.bars_met));
     for b in &r.bars {
+        let _ = writeln!(out, "- {b}");
+    }
+    let _ = writeln!(out, "\n## {}\n", aims_heading(r.aims_met));
+    for b in &r.aims {
         let _ = writeln!(out, "- {b}");
     }
     for n in &r.notes {
@@ -951,4 +1034,86 @@ pub fn run_mcap(samples: &[experiment::Sample]) -> Result<Vec<u8>, String> {
         })
         .collect();
     telemetry_file(&messages).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A controller whose every phase has these figures.
+    fn controller(mean: f64, std: f64, dphi: f64, rms: f64) -> ControllerReport {
+        let row = |phase: &str| PhaseRow {
+            phase: phase.into(),
+            samples: 100,
+            tau_i_mean: mean,
+            tau_i_std: std,
+            dphi_mean: dphi,
+            dphi_std: 0.0,
+            tau_i_rms: rms,
+            tau_i_peak: 0.0,
+        };
+        ControllerReport {
+            about: String::new(),
+            phases: vec![row("LR"), row("ISW")],
+            tau_i_rms: rms,
+            tau_i_peak: 0.0,
+            knee_rmse_rad: 0.0,
+            phase_agreement: 1.0,
+            command_peak: 0.0,
+            tau_r_peak: 0.0,
+            stopped_subjects: 0,
+            first_stop: None,
+            tau_i_rms_distribution: None,
+        }
+    }
+
+    fn judged(m: ControllerReport, pid_rms: f64) -> ((Vec<String>, bool), (Vec<String>, bool)) {
+        check_bars(&[("markovian", m), ("pid", controller(0.0, 0.0, 0.0, pid_rms))], Experiment::Gait)
+    }
+
+    #[test]
+    fn the_bars_are_twelves_and_the_aims_are_judged_apart() {
+        // Within every bar of #12 (1.0, 1.5, 0.05 rad, 0.7 × PID, 2.0 Nm) but
+        // beyond the aims (0.5, 1.0): the bars hold, the aims do not.
+        let ((bars, met), (aims, aims_met)) = judged(controller(0.9, 1.4, 0.04, 1.9), 1.9 / 0.69);
+        assert!(met, "{bars:?}");
+        assert!(!aims_met && aims.iter().filter(|a| a.starts_with("miss")).count() == 4, "{aims:?}");
+        // Within the aims too.
+        let (_, (_, aims_met)) = judged(controller(0.4, 0.9, 0.0, 1.0), 10.0);
+        assert!(aims_met);
+        // Each bar on its own fails the whole, naming itself.
+        for (m, pid, what) in [
+            (controller(1.1, 1.4, 0.0, 1.0), 10.0, "|mean τ_i| 1.10"),
+            (controller(0.0, 1.6, 0.0, 1.0), 10.0, "std τ_i 1.60"),
+            (controller(0.0, 1.0, 0.06, 1.0), 10.0, "|mean Δφ| 0.060"),
+            (controller(0.0, 1.0, 0.0, 1.0), 1.0 / 0.71, "0.71 × PID"),
+            (controller(0.0, 1.0, 0.0, 2.1), 10.0, "τ_i RMS 2.10 ≤ 2.0"),
+        ] {
+            let ((bars, met), _) = judged(m, pid);
+            assert!(!met && bars.iter().any(|b| b.starts_with("FAIL") && b.contains(what)), "{what}: {bars:?}");
+        }
+        // A stop fails; over many subjects the median RMS is judged, not the mean.
+        let stopped = ControllerReport { stopped_subjects: 1, ..controller(0.0, 1.0, 0.0, 1.0) };
+        assert!(!judged(stopped, 10.0).0 .1);
+        let spread = ControllerReport { tau_i_rms_distribution: Some([1.0, 2.1, 3.0]), ..controller(0.0, 1.0, 0.0, 1.9) };
+        assert!(!judged(spread, 10.0).0 .1);
+        let spread = ControllerReport { tau_i_rms_distribution: Some([1.0, 1.9, 3.0]), ..controller(0.0, 1.0, 0.0, 2.1) };
+        assert!(judged(spread, 10.0).0 .1);
+    }
+
+    #[test]
+    fn the_delay_bars_ask_no_stop_and_at_most_one_and_a_half_times_the_one_tick_rms() {
+        let row = |d: u8, rms: f64, stopped: bool| DelayRow {
+            delay_ticks: d,
+            tau_i_rms: rms,
+            stop: stopped.then(|| StopReport { t_s: 12.0, reason: "x".into() }),
+        };
+        let all = |bars: Vec<(bool, String)>| bars.len() == 3 && bars.iter().all(|(p, _)| *p);
+        assert!(all(check_delay_bars(&[row(0, 0.9, false), row(1, 1.0, false), row(2, 1.5, false), row(3, 5.0, false)])));
+        assert!(!all(check_delay_bars(&[row(1, 1.0, false), row(2, 1.51, false), row(3, 2.0, false)])));
+        assert!(!all(check_delay_bars(&[row(1, 1.0, false), row(2, 1.2, true), row(3, 2.0, false)])));
+        assert!(!all(check_delay_bars(&[row(1, 1.0, false), row(2, 1.2, false), row(3, 2.0, true)])));
+        // Without the rows to judge, nothing is claimed.
+        assert!(check_delay_bars(&[row(1, 1.0, false), row(2, 1.2, false)]).is_empty());
+    }
 }
