@@ -498,7 +498,7 @@ fn robust_proof(syn: &Synthesis, k: &[Mat], scale: &lmi::Balance, proof: &'stati
             proof,
             mode: None,
             detail: format!(
-                "no robust certificate can exist: with the constant perturbation {delta} in every mode (inside ‖Δ‖ ≤ 1) the closed loop's second-moment spectral radius is {radius:.6} ≥ 1 ({e})"
+                "no robust certificate can exist: with the constant perturbation {delta} in every mode (inside ‖Δ‖ ≤ 1) the closed loop's second-moment spectral radius is {radius:.6} ≥ 1 (evidence found by the compiler, since the SDP alone gave none: {e})"
             ),
         },
         _ => proof_error(proof, &syn.mode_names(), e),
