@@ -398,7 +398,11 @@ pub fn report(entries: &[Entry], runs: &[Vec<(Metrics, Option<Stop>)>], setup: &
         controllers.insert(e.name.into(), serde_json::to_value(&s).expect("plain data serialises"));
         summaries.push((e.name, s));
     }
-    let ((bars, bars_met), (aims, aims_met)) = check_bars(&summaries, setup.experiment);
+    let ((mut bars, bars_met), (aims, aims_met)) = check_bars(&summaries, setup.experiment);
+    let differs = differs_from_the_bars_world(setup);
+    if !differs.is_empty() {
+        bars.insert(0, format!("(the bars are stated for the default world; this run's differs: {})", differs.join(", ")));
+    }
     let no_data = missing_data(&summaries, setup.experiment);
     Report {
         world: World::of(&entries[0].gains, setup),
@@ -492,6 +496,27 @@ fn check_bars(s: &[(&str, ControllerReport)], experiment: Experiment) -> ((Vec<S
         aims.insert(0, note);
     }
     ((bars, bars_met), (aims, aims_met))
+}
+
+/// How a run's world differs from the one #12's bars are stated for: the
+/// default world (`Setup::new`) over at least 60 s, with at least one tick
+/// of command delay (the actuator's by default).
+fn differs_from_the_bars_world(setup: &Setup) -> Vec<&'static str> {
+    let default = Setup::new(setup.experiment, 60.0, setup.seed);
+    [
+        (setup.seconds < default.seconds, "shorter than 60 s"),
+        (setup.mismatch != default.mismatch, "another mismatch"),
+        (setup.sensors != default.sensors, "other sensors"),
+        (setup.drive != default.drive, "another drive model"),
+        (setup.delay_ticks == Some(0), "no command delay"),
+        (setup.human_inertia != default.human_inertia, "the massless human"),
+        (setup.hip_adduction_rad != default.hip_adduction_rad, "hip adduction"),
+        (setup.true_phase, "the true phase given"),
+        (setup.fault.is_some(), "a fault injected"),
+    ]
+    .into_iter()
+    .filter_map(|(differs, what)| differs.then_some(what))
+    .collect()
 }
 
 /// #12's delay bars on the delay sweep: with 2 ticks no stop and τ_i RMS at
@@ -1099,6 +1124,16 @@ mod tests {
         assert!(!judged(spread, 10.0).0 .1);
         let spread = ControllerReport { tau_i_rms_distribution: Some([1.0, 1.9, 3.0]), ..controller(0.0, 1.0, 0.0, 2.1) };
         assert!(judged(spread, 10.0).0 .1);
+    }
+
+    #[test]
+    fn a_run_outside_the_bars_world_says_how_it_differs() {
+        let default = Setup::new(Experiment::Gait, 60.0, 7);
+        assert!(differs_from_the_bars_world(&default).is_empty());
+        // More delay than the actuator's is still a world of the bars (≥ 1 tick).
+        assert!(differs_from_the_bars_world(&Setup { delay_ticks: Some(3), seconds: 120.0, ..default }).is_empty());
+        let short = Setup { seconds: 5.0, delay_ticks: Some(0), human_inertia: false, ..default };
+        assert_eq!(differs_from_the_bars_world(&short), ["shorter than 60 s", "no command delay", "the massless human"]);
     }
 
     #[test]
