@@ -26,6 +26,30 @@ pub enum Actuation {
 
 /// How long the simulated operator waits, the leg ready, before arming [s].
 pub const ARM_AFTER_READY_S: f64 = 1.0;
+/// The simulated operator: arms once, after the leg has been ready for
+/// [`ARM_AFTER_READY_S`] (the IMU filters settle), and the wearer starts to
+/// walk [`WALK_AFTER_ARM_S`] after the arm; a stop stays a stop (no reset
+/// within a run).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SimulatedOperator {
+    ready_ticks: usize,
+    armed: bool,
+}
+
+impl SimulatedOperator {
+    /// The operator's input to the tick at `t` [s] (period `ts` [s]) of a
+    /// leg in `state` before the tick; on the arm, the wearer is set walking.
+    pub fn tick(&mut self, state: SupervisorState, t: f64, ts: f64, scene: &mut Scene) -> Operator {
+        self.ready_ticks = if state == SupervisorState::Ready { self.ready_ticks + 1 } else { 0 };
+        let arm = self.ready_ticks as f64 * ts >= ARM_AFTER_READY_S && !self.armed;
+        self.armed |= arm;
+        if arm {
+            scene.moves_from = Some(t + WALK_AFTER_ARM_S);
+        }
+        Operator { arm, ..Operator::default() }
+    }
+}
+
 /// Longest start-up a run allows (the estimator's settling, the drive's
 /// start-up, the operator's arm) before its measured time [s].
 pub const START_ALLOWANCE_S: f64 = 30.0;
@@ -122,8 +146,7 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
     let mut metrics = Metrics::new(world.modes.len());
     let mut samples = Vec::with_capacity(if setup.record { ticks } else { 0 });
     let mut stop = None;
-    let mut armed = false;
-    let mut ready_ticks = 0usize;
+    let mut simulated_operator = SimulatedOperator::default();
 
     let mut bus = setup.uses_bus().then(|| BusLoop::new(g));
     // Faults are injected `at` seconds after arming (start-up faults at 0 s).
@@ -172,15 +195,9 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
             // A controller with fewer modes (the single-mode ablation) uses its last.
             inputs.mode = Some(m.mode.min(g.modes.len() - 1) as u8);
         }
-        // The simulated operator arms once, after the leg has been ready for
-        // a second (the IMU filters settle); a stop stays a stop (no reset
-        // within a run).
-        ready_ticks = if leg.state() == SupervisorState::Ready { ready_ticks + 1 } else { 0 };
-        let operator = Operator { arm: ready_ticks as f64 * ts >= ARM_AFTER_READY_S && !armed, ..Operator::default() };
-        armed |= operator.arm;
+        let operator = simulated_operator.tick(leg.state(), t, ts, &mut scene);
         if operator.arm {
             armed_at = Some(t);
-            scene.moves_from = Some(t + WALK_AFTER_ARM_S);
             if let Some(inj) = injector.as_mut().filter(|i| !i.fault.at_start()) {
                 inj.at_us = ((t + inject_after_s) * 1e6).round() as u64;
             }

@@ -19,6 +19,7 @@ use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::supervisor::{Operator, State};
 use exo_runtime::core::tick::{Leg, LegInputs, LegOutputs};
 use exo_runtime::CheckedGains;
+use exo_sim::experiment::SimulatedOperator;
 use exo_sim::scene::Scene;
 use exo_sim::setup::{Experiment, Setup};
 use proptest::prelude::*;
@@ -43,18 +44,13 @@ fn running() -> &'static Running {
         let setup = Setup::new(Experiment::Gait, 30.0, 1);
         let mut scene = Scene::new(&g, &g, &setup);
         let mut leg = Leg::new(ControllerKind::Markovian);
-        let (mut armed, mut ready) = (false, 0);
+        let mut simulated_operator = SimulatedOperator::default();
         let ticks = (30.0 / g.ts_s as f64) as usize;
         let mut last: Option<LegOutputs> = None;
         for k in 0..ticks {
             let inputs = scene.sense(k, last.is_some_and(|o| o.enable_drive));
-            ready = if leg.state() == State::Ready { ready + 1 } else { 0 };
-            let arm = !armed && ready > 200;
-            armed |= arm;
-            if arm {
-                scene.moves_from = Some(k as f64 * g.ts_s as f64 + exo_sim::scene::WALK_AFTER_ARM_S);
-            }
-            let out = leg.step(&g, k as u64 * 5000, &inputs, Operator { arm, ..Operator::default() });
+            let operator = simulated_operator.tick(leg.state(), k as f64 * g.ts_s as f64, g.ts_s as f64, &mut scene);
+            let out = leg.step(&g, k as u64 * 5000, &inputs, operator);
             assert!(scene.act(out.command as f64, out.enable_drive, 0.0));
             last = Some(out);
         }

@@ -5,8 +5,9 @@
 //! and anti-windup are exercised, not just unit-tested).
 
 use exo_runtime::core::control::ControllerKind;
-use exo_runtime::core::supervisor::{Operator, State};
+use exo_runtime::core::supervisor::State;
 use exo_runtime::core::tick::Leg;
+use exo_sim::experiment::SimulatedOperator;
 use exo_sim::scene::Scene;
 use exo_sim::setup::{Experiment, Setup};
 
@@ -17,17 +18,13 @@ fn the_command_is_the_detected_phase_s_gains_times_the_state() {
     let setup = Setup::new(Experiment::Gait, 30.0, 3);
     let mut scene = Scene::new(&g, &g, &setup);
     let mut leg = Leg::new(ControllerKind::Markovian);
-    let (mut checked, mut seen_modes, mut limited, mut armed, mut ready) = (0, [false; 5], 0, false, 0);
+    let (mut checked, mut seen_modes, mut limited) = (0, [false; 5], 0);
+    let mut simulated_operator = SimulatedOperator::default();
     let mut drive_on = false;
     for k in 0..(40.0 / g.ts_s as f64) as usize {
         let inputs = scene.sense(k, drive_on);
-        ready = if leg.state() == State::Ready { ready + 1 } else { 0 };
-        let arm = !armed && ready > 200;
-        armed |= arm;
-        if arm {
-            scene.moves_from = Some(k as f64 * g.ts_s as f64 + exo_sim::scene::WALK_AFTER_ARM_S);
-        }
-        let out = leg.step(&g, (k as u64) * 5000, &inputs, Operator { arm, ..Operator::default() });
+        let operator = simulated_operator.tick(leg.state(), k as f64 * g.ts_s as f64, g.ts_s as f64, &mut scene);
+        let out = leg.step(&g, (k as u64) * 5000, &inputs, operator);
         drive_on = out.enable_drive;
         if out.supervisor.state == State::Running && out.telemetry.control.x.iter().any(|&v| v != 0.0) {
             let t = &out.telemetry;
