@@ -163,4 +163,29 @@ mod tests {
         let closed = [Mat::from_rows(&[&[a0]]), Mat::from_rows(&[&[1.6]])];
         assert!(coupled_lyapunov(&closed, &chain).is_none());
     }
+
+    #[test]
+    fn a_section_that_cannot_be_made_says_why() {
+        // One mode of `n` synthesised states, no input: the closed loop is `F`.
+        let make_for = |f: Mat, t: Mat| {
+            let n = f.rows();
+            let kept: Vec<usize> = (0..n).collect();
+            make(&[f], &[Mat::zeros(n, 1)], &kept, &t, &Mat::identity(1), &[[0.0; exo_runtime::core::gains::STATE_DIM]])
+        };
+        let unstable = make_for(Mat::from_rows(&[&[1.2]]), Mat::identity(1)).unwrap_err();
+        assert_eq!(unstable, Error::NotConverged { iterations: MAX_ITERATIONS });
+        let text = unstable.to_string();
+        assert!(text.contains("did not converge in 1000000 iterations") && text.contains("not clearly mean-square stable"), "{text}");
+        // Stable (both eigenvalues 0.5) but far from normal: P's largest
+        // eigenvalue is about 3.0e6 (by hand, 2000 iterations of the map),
+        // so its decrease is ≈ 3.4e-7 < 10 · MIN_DECREASE.
+        let weak = make_for(Mat::from_rows(&[&[0.5, 1000.0], &[0.0, 0.5]]), Mat::identity(2)).unwrap_err();
+        let Error::TooWeak { decrease } = weak else { panic!("{weak:?}") };
+        assert!(decrease > 0.0 && decrease < 10.0 * MIN_DECREASE, "{decrease}");
+        let text = weak.to_string();
+        assert!(text.contains(&format!("{decrease:.2e} per step")) && text.contains("below the loader's 1e-6"), "{text}");
+        let singular = make_for(Mat::from_rows(&[&[0.5]]), Mat::zeros(1, 1)).unwrap_err();
+        assert_eq!(singular, Error::Singular);
+        assert!(singular.to_string().contains("singular once rounded to f32"));
+    }
 }

@@ -230,3 +230,36 @@ impl Feasibility {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_wheel_follows_the_knee_and_the_springs_deflection_rate() {
+        // ω_w = φ̇ + τ̇_r / K_s (eq. 3 differentiated): on the physical
+        // subject's own spring (K_s = 105 Nm/rad) the deflection rate is a
+        // large part of the wheel speed. The oracle differentiates the
+        // declared gait's link torque (`gait_at`) by its own central
+        // difference, at a step 40× finer than the check's, on 20 000 points.
+        let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper-physical.toml"));
+        let s = Subject::load(path).unwrap();
+        let f = check(&s);
+        let period = s.gait_demand.stride_s as f64;
+        let h = 1.0 / (40.0 * POINTS as f64);
+        let torque = |x: f64| gait_at(&s, x.rem_euclid(1.0)).1;
+        let (mut wheel, mut deflection_rate) = (0.0f64, 0.0f64);
+        for k in 0..20_000 {
+            let x = k as f64 / 20_000.0;
+            let rate = (torque(x + h) - torque(x - h)) / (2.0 * h * period) / s.robot.k_s;
+            wheel = wheel.max((gait_at(&s, x).0[1] + rate).abs());
+            deflection_rate = deflection_rate.max(rate.abs());
+        }
+        // The spring's part matters here (else this would test the knee alone).
+        assert!(deflection_rate > 0.2 * wheel, "deflection rate {deflection_rate} vs wheel {wheel}");
+        let r = f.required;
+        assert!((r.wheel_speed_peak_rad_s / wheel - 1.0).abs() < 0.005, "{} vs {wheel}", r.wheel_speed_peak_rad_s);
+        let motor = s.robot.n_r * wheel;
+        assert!((r.motor_speed_peak_rad_s / motor - 1.0).abs() < 0.005, "{} vs {motor}", r.motor_speed_peak_rad_s);
+    }
+}
