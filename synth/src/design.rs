@@ -751,6 +751,85 @@ mod tests {
         MuCandidate { mu: Mu::Finite(mu), outcome: Ok(outcome) }
     }
 
+    /// The refusal's evidence, checked against the true models: `Δ = ±I` is
+    /// `A_a ± Σ_j D_j` with `D_j` half the difference of the closed loops
+    /// discretised at `p_j (1 ± r_j)` (what `H Δ E` stands for), formed here
+    /// from the models directly, without the factorisation `D_j = H_j E_j`.
+    /// The uncertainty's `H` is scaled by γ up a ladder until a sign
+    /// destabilises the true models, and negated (the same set, with +I and
+    /// −I swapped). On paper.toml the wheel's inertia is uncertain too, so
+    /// that `E_B K` (the gains' share of the uncertainty) matters.
+    #[test]
+    fn the_perturbation_cited_as_evidence_destabilises_the_true_models() {
+        for (file, extra) in [("paper-physical.toml", None), ("paper.toml", Some((Param::JW, 0.3)))] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../gains").join(file);
+            let s = Subject::load(&path).unwrap();
+            let mut an = analyse(&s).unwrap();
+            let (variant, ts) = (s.model.variant, s.model.ts_s);
+            an.ranges.extend(extra);
+            an.uncertainty = uncertainty::from_ranges(&an.phys, &an.ranges, variant, ts, &an.split);
+            let k = Synthesis::new(&s, &an).unwrap().regulate(Mu::Infinite).unwrap().k;
+            if extra.is_some() {
+                let (e_f, e_bk) = an
+                    .uncertainty
+                    .iter()
+                    .zip(&k)
+                    .fold((0.0f64, 0.0f64), |(f, b), (u, k)| (f.max(u.e_f.norm_fro()), b.max(u.e_b.matmul(k).norm_fro())));
+                assert!(e_bk > 0.1 * e_f, "{file}: E_B K {e_bk} vs E_F {e_f}");
+            }
+            let closed_at = |p: &Physical, k: &Mat| {
+                let d = model::discrete(p, variant, ts);
+                let (f, b) = an.split.reduce(&d.f, &d.b);
+                &f + &b.matmul(k)
+            };
+            let oracle = |gamma: f64| {
+                let closed: Vec<Mat> = an
+                    .phys
+                    .iter()
+                    .zip(&k)
+                    .map(|(p, k)| {
+                        an.ranges.iter().fold(closed_at(p, k), |a, &(param, r)| {
+                            let plus = closed_at(&uncertainty::perturbed(p, &[(param, r)]), k);
+                            let minus = closed_at(&uncertainty::perturbed(p, &[(param, -r)]), k);
+                            &a + &(&plus - &minus).scale(0.5 * gamma)
+                        })
+                    })
+                    .collect();
+                spectral::mss_radius(&closed, &mat_of(&s.chain_matrix()))
+            };
+            let found = |gamma: f64| {
+                let scaled = Analysis {
+                    uncertainty: an.uncertainty.iter().map(|u| ModeUncertainty { h: u.h.scale(gamma), ..u.clone() }).collect(),
+                    ..an.clone()
+                };
+                destabilising_perturbation(&Synthesis::new(&s, &scaled).unwrap(), &k)
+            };
+            let mut evidence = false;
+            for gamma in [1.0, 2.0, 4.0, 8.0, 16.0, 32.0] {
+                let (plus, minus) = (oracle(gamma), oracle(-gamma));
+                for (sign, expected) in [(1.0, [(plus, "Δ = +I"), (minus, "Δ = −I")]), (-1.0, [(minus, "Δ = +I"), (plus, "Δ = −I")])]
+                {
+                    let got = found(sign * gamma);
+                    match expected.iter().find(|(radius, _)| *radius >= 1.0) {
+                        None => assert_eq!(got, None, "{file}, γ = {}: {plus} {minus}", sign * gamma),
+                        Some(&(radius, name)) => {
+                            let (delta, r) =
+                                got.unwrap_or_else(|| panic!("{file}, γ = {}: no evidence, true radius {radius}", sign * gamma));
+                            assert_eq!(delta, name, "{file}, γ = {}", sign * gamma);
+                            // The factorisation drops singular values below its rank tolerance.
+                            assert!((r / radius - 1.0).abs() < 1e-4, "{file}, γ = {}: {r} vs the true models' {radius}", sign * gamma);
+                            evidence = true;
+                        }
+                    }
+                }
+                if evidence {
+                    break;
+                }
+            }
+            assert!(evidence, "{file}: no γ up to 32 destabilises");
+        }
+    }
+
     #[test]
     fn the_mu_search_passes_over_gains_that_ask_more_than_the_drive() {
         let table = [
