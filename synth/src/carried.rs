@@ -177,11 +177,12 @@ mod tests {
         let text = unstable.to_string();
         assert!(text.contains("did not converge in 1000000 iterations") && text.contains("not clearly mean-square stable"), "{text}");
         // Stable (both eigenvalues 0.5) but far from normal: P's largest
-        // eigenvalue is about 3.0e6 (by hand, 2000 iterations of the map),
-        // so its decrease is ≈ 3.4e-7 < 10 · MIN_DECREASE.
+        // eigenvalue is 2.962964e6 (computed apart, in Python: 2000 steps of
+        // P = I + AᵀPA and the 2×2 eigenvalue formula), so its decrease is
+        // 3.375e-7 < 10 · MIN_DECREASE.
         let weak = make_for(Mat::from_rows(&[&[0.5, 1000.0], &[0.0, 0.5]]), Mat::identity(2)).unwrap_err();
         let Error::TooWeak { decrease } = weak else { panic!("{weak:?}") };
-        assert!(decrease > 0.0 && decrease < 10.0 * MIN_DECREASE, "{decrease}");
+        assert!((decrease / 3.374998e-7 - 1.0).abs() < 1e-5, "{decrease}");
         let text = weak.to_string();
         assert!(text.contains(&format!("{decrease:.2e} per step")) && text.contains("below the loader's 1e-6"), "{text}");
         let singular = make_for(Mat::from_rows(&[&[0.5]]), Mat::zeros(1, 1)).unwrap_err();
