@@ -353,6 +353,14 @@ impl<'a> Synthesis<'a> {
         self.systems.iter().zip(k).map(|(s, k)| &s.f + &s.b.matmul(k)).collect()
     }
 
+    /// The closed loop `F + B K` of one mode's reduced model discretised
+    /// from physical constants `p` (a vertex of the ranges, say) with gain `k`.
+    pub fn closed_loop_of(&self, p: &Physical, k: &Mat) -> Mat {
+        let d = model::discrete(p, self.subject.model.variant, self.subject.model.ts_s);
+        let (f, b) = self.analysis.split.reduce(&d.f, &d.b);
+        &f + &b.matmul(k)
+    }
+
     /// The closed-loop uncertainty `(H_a, E_F + E_B K_a)`.
     pub fn closed_uncertainty(&self, k: &[Mat]) -> Option<Vec<ClosedLoopUncertainty>> {
         if self.analysis.uncertainty.is_empty() {
@@ -514,7 +522,6 @@ fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &l
     if an.ranges.is_empty() {
         return Ok(None);
     }
-    let s = syn.subject;
     let vertices = uncertainty::vertices(&an.ranges);
     // Each vertex on its own (on all cores): the decrease of the certificate's
     // P_a on the vertex system, which proves it mean-square stable (coupled
@@ -522,16 +529,7 @@ fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &l
     let outcomes: Vec<(f64, Option<f64>)> = vertices
         .par_iter()
         .map(|vertex| {
-            let closed: Vec<Mat> = an
-                .phys
-                .iter()
-                .zip(k)
-                .map(|(p, k)| {
-                    let d = model::discrete(&uncertainty::perturbed(p, vertex), s.model.variant, s.model.ts_s);
-                    let (f, b) = an.split.reduce(&d.f, &d.b);
-                    &f + &b.matmul(k)
-                })
-                .collect();
+            let closed: Vec<Mat> = an.phys.iter().zip(k).map(|(p, k)| syn.closed_loop_of(&uncertainty::perturbed(p, vertex), k)).collect();
             let (decrease, _) = lmi::verify(cert, &closed, &syn.chain, None, scale);
             (decrease, (!(decrease > 0.0)).then(|| spectral::mss_radius(&closed, &syn.chain)))
         })
@@ -768,7 +766,8 @@ mod tests {
             let (variant, ts) = (s.model.variant, s.model.ts_s);
             an.ranges.extend(extra);
             an.uncertainty = uncertainty::from_ranges(&an.phys, &an.ranges, variant, ts, &an.split);
-            let k = Synthesis::new(&s, &an).unwrap().regulate(Mu::Infinite).unwrap().k;
+            let syn = Synthesis::new(&s, &an).unwrap();
+            let k = syn.regulate(Mu::Infinite).unwrap().k;
             if extra.is_some() {
                 let (e_f, e_bk) = an
                     .uncertainty
@@ -777,25 +776,20 @@ mod tests {
                     .fold((0.0f64, 0.0f64), |(f, b), (u, k)| (f.max(u.e_f.norm_fro()), b.max(u.e_b.matmul(k).norm_fro())));
                 assert!(e_bk > 0.1 * e_f, "{file}: E_B K {e_bk} vs E_F {e_f}");
             }
-            let closed_at = |p: &Physical, k: &Mat| {
-                let d = model::discrete(p, variant, ts);
-                let (f, b) = an.split.reduce(&d.f, &d.b);
-                &f + &b.matmul(k)
-            };
             let oracle = |gamma: f64| {
                 let closed: Vec<Mat> = an
                     .phys
                     .iter()
                     .zip(&k)
                     .map(|(p, k)| {
-                        an.ranges.iter().fold(closed_at(p, k), |a, &(param, r)| {
-                            let plus = closed_at(&uncertainty::perturbed(p, &[(param, r)]), k);
-                            let minus = closed_at(&uncertainty::perturbed(p, &[(param, -r)]), k);
+                        an.ranges.iter().fold(syn.closed_loop_of(p, k), |a, &(param, r)| {
+                            let plus = syn.closed_loop_of(&uncertainty::perturbed(p, &[(param, r)]), k);
+                            let minus = syn.closed_loop_of(&uncertainty::perturbed(p, &[(param, -r)]), k);
                             &a + &(&plus - &minus).scale(0.5 * gamma)
                         })
                     })
                     .collect();
-                spectral::mss_radius(&closed, &mat_of(&s.chain_matrix()))
+                spectral::mss_radius(&closed, &syn.chain)
             };
             let found = |gamma: f64| {
                 let scaled = Analysis {
