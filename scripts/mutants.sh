@@ -9,7 +9,8 @@
 # Targets, each with the tests that judge it:
 #   runtime  runtime/src/core/*.rs, judged by the tests of exo-runtime, exo-sim
 #            and the workspace's integration tests (tests/);
-#   model    synth/src/model.rs, carried.rs, lmi.rs, feasibility.rs, judged by exo-synth's.
+#   model    synth/src/model.rs, carried.rs, lmi.rs, barrier.rs, feasibility.rs, judged by
+#            exo-synth's.
 # Built with the `mutants` profile (Cargo.toml): about 15 s per runtime mutant
 # and 12 s per model mutant on 2 cores, where a debug build's solver tests
 # alone take a minute.
@@ -53,5 +54,5 @@ mkdir -p target/mutation
 # The integration tests read ../shared/data; cargo-mutants runs them in a copy of the tree.
 if [ -d ../shared/data ]; then export EXO_SHARED_DATA=$PWD/../shared/data; fi
 run runtime -p exo-runtime -f 'runtime/src/core/*.rs' --test-package exo-runtime,exo-sim,exo-tests
-run model -p exo-synth -f synth/src/model.rs -f synth/src/carried.rs -f synth/src/lmi.rs -f synth/src/feasibility.rs
+run model -p exo-synth -f synth/src/model.rs -f synth/src/carried.rs -f synth/src/lmi.rs -f synth/src/barrier.rs -f synth/src/feasibility.rs
 awk '{c+=$1; m+=$2; t+=$3; u+=$4} END {printf "mutants: caught=%d missed=%d timeout=%d unviable=%d\n", c, m, t, u}' target/mutation/counts.txt

@@ -3,7 +3,7 @@
 //! subject file ([`params`]) → design model ([`model`]) → structure
 //! ([`structure`]) and uncertainty ([`uncertainty`]) → robust MJLS
 //! regulator ([`rlqr`], Algorithm 3) → proofs ([`spectral`], [`lmi`] on the
-//! SDP plumbing of [`sdp`]) → artifact ([`artifact`]). [`design`] runs the
+//! SDP plumbing of [`sdp`], first solved by [`barrier`]) → artifact ([`artifact`]). [`design`] runs the
 //! whole pipeline; [`cli`] holds the commands of `exo-synth`. The compiler
 //! links no simulator, plotting, parallelism or progress crate: the lab
 //! (`exo-lab`) has those.
@@ -15,6 +15,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod artifact;
+pub mod barrier;
 pub mod carried;
 pub mod cli;
 pub mod dense;

@@ -321,6 +321,14 @@ impl fmt::Display for Attempt {
 /// find one is the solver's ([`Error::SolverFailure`]).
 pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>, balance_by: &Balance) -> Result<Certificate, Error> {
     let mut attempts = Vec::new();
+    // EXO_SDP_SKIP_BARRIER (a diagnostic) leaves the certificates to
+    // clarabel's ladder alone, to exercise it.
+    if std::env::var_os("EXO_SDP_SKIP_BARRIER").is_none() {
+        match by_barrier(closed, chain, unc, balance_by) {
+            Ok(cert) => return Ok(cert),
+            Err(a) => attempts.push(a),
+        }
+    }
     for strategy in STRATEGIES {
         let identity = Balance::identity(closed[0].rows());
         let coordinates = if strategy.balanced { balance_by } else { &identity };
@@ -487,17 +495,7 @@ fn attempt(
     let p_bal: Vec<Mat> = (0..modes).map(|a| Mat::from_fn(n, n, |i, j| x[p_var(a, i, j)])).collect();
     let tau: Vec<Vec<f64>> =
         if robust { (0..modes).map(|a| (0..blocks[a]).map(|j| x[tau_var(a, j)]).collect()).collect() } else { Vec::new() };
-    let mut margin = f64::INFINITY;
-    let mut tightest = 0;
-    for a in 0..modes {
-        let psi = psi_of(&p_bal, chain, a);
-        let blk = block(&a_bal[a], &psi, &p_bal[a], u_bal.map(|u| (&u[a], tau[a].as_slice())));
-        let m = spectral::min_eigenvalue(&blk).min(spectral::min_eigenvalue(&p_bal[a]));
-        if !(m >= margin) {
-            margin = m;
-            tightest = a;
-        }
-    }
+    let (margin, tightest) = weakest_block(&a_bal, u_bal, chain, &p_bal, &tau);
     if !(margin > 0.0) {
         failed.verified_margin = margin;
         failed.tightest_mode = Some(tightest);
@@ -505,6 +503,67 @@ fn attempt(
     }
     Ok(Ok(Certificate { p: p_bal, tau, margin, tightest_mode: tightest, strategy: strategy.name }))
 }
+
+/// The smallest eigenvalue of any certificate block and of any `P_a`, all
+/// in the same (balanced) coordinates, and the mode it is in: the check
+/// every certificate passes, whichever solver proposed it (> 0: it holds).
+fn weakest_block(a_bal: &[Mat], u_bal: Option<&[ClosedLoopUncertainty]>, chain: &Mat, p_bal: &[Mat], tau: &[Vec<f64>]) -> (f64, usize) {
+    let mut worst = (f64::INFINITY, 0);
+    for a in 0..a_bal.len() {
+        let psi = psi_of(p_bal, chain, a);
+        let u = match (u_bal, tau.get(a)) {
+            (Some(us), Some(t)) => Some((&us[a], t.as_slice())),
+            _ => None,
+        };
+        let blk = block(&a_bal[a], &psi, &p_bal[a], u);
+        let m = spectral::min_eigenvalue(&blk).min(spectral::min_eigenvalue(&p_bal[a]));
+        // A NaN anywhere stays the answer (it fails every `> 0` check).
+        if m < worst.0 || (m.is_nan() && !worst.0.is_nan()) {
+            worst = (m, a);
+        }
+    }
+    worst
+}
+
+/// The first attempt: [`crate::barrier`]'s solver of this structure, its
+/// point checked like any other. The attempt that did not give one goes
+/// first in the list of what was tried.
+fn by_barrier(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>, coordinates: &Balance) -> Result<Certificate, Attempt> {
+    let (a_bal, u_bal) = balance(closed, unc, coordinates);
+    let mut failed = Attempt {
+        strategy: BARRIER,
+        status: sdp::Status::Solved,
+        iterations: 0,
+        verified_margin: f64::NAN,
+        tightest_mode: None,
+        dual_bound: None,
+    };
+    let point = match crate::barrier::maximise_strictness(&a_bal, chain, u_bal.as_deref(), sdp::iteration_cap(MAX_NEWTON_STEPS)) {
+        Ok(point) => point,
+        Err(f) => {
+            failed.iterations = f.newton_steps();
+            failed.status = match f {
+                crate::barrier::Failure::StepLimit { .. } => sdp::Status::MaxIterations,
+                _ => sdp::Status::NumericalError(f.to_string()),
+            };
+            return Err(failed);
+        }
+    };
+    failed.iterations = point.newton_steps;
+    let (margin, tightest) = weakest_block(&a_bal, u_bal.as_deref(), chain, &point.p, &point.tau);
+    if !(margin > 0.0) {
+        failed.verified_margin = margin;
+        failed.tightest_mode = Some(tightest);
+        return Err(failed);
+    }
+    let p = point.p.iter().map(|p| coordinates.to_original(p)).collect();
+    Ok(Certificate { p, tau: point.tau, margin, tightest_mode: tightest, strategy: BARRIER })
+}
+
+/// The barrier method's name in reports, and its Newton step budget (the
+/// certificates of the shipped subjects take 60–90).
+pub const BARRIER: &str = "barrier";
+const MAX_NEWTON_STEPS: u32 = 400;
 
 /// Check a given certificate `(P_a, τ_a)` against other closed loops (f32-rounded
 /// gains, vertex models) and uncertainty: the smallest eigenvalue of any block
@@ -519,20 +578,7 @@ pub fn verify(
 ) -> (f64, usize) {
     let (a_bal, u_bal) = balance(closed, unc, balance_by);
     let p_bal: Vec<Mat> = cert.p.iter().map(|p| balance_by.to_balanced(p)).collect();
-    let mut worst = (f64::INFINITY, 0);
-    for a in 0..closed.len() {
-        let psi = psi_of(&p_bal, chain, a);
-        let u = match (&u_bal, cert.tau.get(a)) {
-            (Some(us), Some(tau)) => Some((&us[a], tau.as_slice())),
-            _ => None,
-        };
-        let blk = block(&a_bal[a], &psi, &p_bal[a], u);
-        let m = spectral::min_eigenvalue(&blk).min(spectral::min_eigenvalue(&p_bal[a]));
-        if m < worst.0 {
-            worst = (m, a);
-        }
-    }
-    worst
+    weakest_block(&a_bal, u_bal.as_deref(), chain, &p_bal, &cert.tau)
 }
 
 /// Largest γ for which the robust certificate `(P_a, τ_a)`, unchanged, still
@@ -571,6 +617,39 @@ pub fn certified_scale(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: &[C
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_barrier_method_reaches_clarabels_optimum() {
+        // A peer check: on MJLS with uncertainty, the strictness of the
+        // barrier method's verified point against that of clarabel's
+        // (the default strategy, same formulation and coordinates).
+        let mut seed = 5u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut random = |rows: usize, cols: usize, scale: f64| {
+            let v: Vec<f64> = (0..rows * cols).map(|_| scale * next()).collect();
+            Mat::from_fn(rows, cols, |i, j| v[i * cols + j])
+        };
+        for case in 0..4 {
+            let n = 4;
+            let closed: Vec<Mat> = (0..3)
+                .map(|_| {
+                    let m = random(n, n, 1.0);
+                    m.scale(0.8 / spectral::spectral_radius(&m))
+                })
+                .collect();
+            let chain = Mat::from_rows(&[&[0.6, 0.4, 0.0], &[0.0, 0.7, 0.3], &[0.5, 0.0, 0.5]]);
+            let unc: Vec<ClosedLoopUncertainty> =
+                (0..3).map(|_| ClosedLoopUncertainty { h: random(n, 3, 0.1), e: random(3, n, 0.5), blocks: vec![2, 1] }).collect();
+            let identity = Balance::identity(n);
+            let barrier = by_barrier(&closed, &chain, Some(&unc), &identity).expect("the barrier method certifies it");
+            let clarabel = attempt(&closed, &chain, Some(&unc), &identity, &STRATEGIES[0]).unwrap().expect("clarabel certifies it");
+            let gap = (barrier.margin - clarabel.margin).abs();
+            assert!(gap <= 1e-3 * clarabel.margin, "case {case}: barrier {:.6e}, clarabel {:.6e}", barrier.margin, clarabel.margin);
+        }
+    }
 
     #[test]
     fn certifies_a_scalar_system_exactly_when_stable() {

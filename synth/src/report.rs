@@ -139,7 +139,7 @@ pub fn proof_report(d: &Design, verbose: bool) -> String {
     let _ = writeln!(w, "proofs (all passed):");
     let _ = writeln!(w, "  mean-square stability     spectral radius {:.6} (f32 gains {:.6}) < 1", p.mss_radius, p.mss_radius_f32);
     let solver = |c: &crate::lmi::Certificate| {
-        if c.strategy == "default" {
+        if c.strategy == crate::lmi::BARRIER {
             String::new()
         } else {
             format!(", solved by the {} strategy", c.strategy)

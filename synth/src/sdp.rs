@@ -48,6 +48,13 @@ fn single_threaded_blas() {
     ONCE.call_once(|| unsafe { openblas_set_num_threads(1) });
 }
 
+/// `budget`, or less under EXO_SDP_MAX_ITERATIONS, which caps every solve
+/// of the certificates, clarabel's and [`crate::barrier`]'s (a diagnostic:
+/// it makes the solvers fail on purpose, to see how the compiler reports it).
+pub fn iteration_cap(budget: u32) -> u32 {
+    std::env::var("EXO_SDP_MAX_ITERATIONS").ok().and_then(|v| v.parse().ok()).map_or(budget, |cap: u32| cap.min(budget))
+}
+
 /// An SDP in clarabel's form `min qᵀx  s.t. b − A x ∈ K`, built block by block.
 pub struct Sdp {
     nvars: usize,
@@ -111,12 +118,7 @@ impl Sdp {
         }
         let a = CscMatrix::new(m, self.nvars, colptr, rowval, nzval);
         let p = CscMatrix::zeros((self.nvars, self.nvars));
-        // EXO_SDP_MAX_ITERATIONS caps every solve (a diagnostic: it makes the
-        // solver fail on purpose, to see how the compiler reports it).
-        let max_iter = std::env::var("EXO_SDP_MAX_ITERATIONS")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .map_or(options.max_iter, |cap: u32| cap.min(options.max_iter));
+        let max_iter = iteration_cap(options.max_iter);
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
             .max_iter(max_iter)

@@ -53,9 +53,19 @@ fn check(path: &Path) -> Output {
 
 #[test]
 fn a_design_the_default_sdp_fails_on_is_certified_by_a_rescue() {
-    let o = check(&write("ks.toml", &k_s_design("method = \"lqr\"\nmu = \"inf\"")));
+    // Clarabel's first strategy fails on this design; with the barrier
+    // method skipped, a later one of its ladder certifies it.
+    let path = write("ks.toml", &k_s_design("method = \"lqr\"\nmu = \"inf\""));
+    let o = Command::new(env!("CARGO_BIN_EXE_exo-synth"))
+        .args(["check", path.to_str().unwrap()])
+        .env("EXO_SDP_SKIP_BARRIER", "1")
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("robust S-procedure LMI") && text(&o).contains("solved by the"), "{}", text(&o));
+    // The barrier method, first by default, certifies it too.
+    let o = check(&path);
+    assert!(o.status.success() && !text(&o).contains("solved by the"), "{}", text(&o));
 }
 
 #[test]
