@@ -113,6 +113,32 @@ struct Block {
     terms: Vec<(usize, f64, usize)>,
     /// (variable, coefficient matrix) for the τ's and t.
     dense: Vec<(usize, FMat)>,
+    /// The same coefficients as signed rank-one terms, `D_v = Σ_r σ_r u_r u_rᵀ`
+    /// over the columns `r` of `u` that `owner` gives to `v` (index in `dense`):
+    /// the derivatives need `uᵀ S u` and `V S u`, two products per block.
+    u: FMat,
+    sign: Vec<f64>,
+    owner: Vec<usize>,
+}
+
+/// A dense variable's coefficient as signed rank-one terms: `(variable, [(σ, u)])`.
+type RankOne = (usize, Vec<(f64, Vec<f64>)>);
+
+impl Block {
+    /// A block whose dense coefficients are given by their rank-one terms;
+    /// `D_v` is formed from them.
+    fn new(dim: usize, congruences: Vec<FMat>, terms: Vec<(usize, f64, usize)>, rank_one: Vec<RankOne>) -> Self {
+        let columns: Vec<(usize, f64, &Vec<f64>)> =
+            rank_one.iter().enumerate().flat_map(|(d, (_, rs))| rs.iter().map(move |(sg, u)| (d, *sg, u))).collect();
+        let u = FMat::from_fn(dim, columns.len(), |i, r| columns[r].2[i]);
+        let sign = columns.iter().map(|c| c.1).collect();
+        let owner = columns.iter().map(|c| c.0).collect();
+        let dense = rank_one
+            .iter()
+            .map(|(var, rs)| (*var, FMat::from_fn(dim, dim, |i, j| rs.iter().map(|(sg, u)| sg * u[i] * u[j]).sum())))
+            .collect();
+        Self { dim, congruences, terms, dense, u, sign, owner }
+    }
 }
 
 /// The variables: the `P_a` (packed), the `τ_aj`, `t`; and the barrier's terms.
@@ -152,25 +178,26 @@ impl Problem {
             });
             let mut terms = vec![(a, 1.0, 0)];
             terms.extend((0..modes).filter(|&b| chain[(a, b)] != 0.0).map(|b| (b, -chain[(a, b)], 1)));
-            let mut dense = Vec::new();
+            // τ_aj: D_aj = diag(−E_jᵀE_j, I_j), one −(E_j row)ᵀ(E_j row)
+            // and one +e e ᵀ per row of block j; t: −I.
+            let unit = |i: usize| (0..dim).map(|r| if r == i { 1.0 } else { 0.0 }).collect::<Vec<f64>>();
+            let mut rank_one = Vec::new();
             if let Some(u) = unc {
                 let mut row = 0;
                 for (jb, &rows) in u[a].blocks.iter().enumerate() {
-                    let e_j = u[a].e.block(row, 0, rows, n);
-                    let ete = e_j.t().matmul(&e_j);
-                    let d = FMat::from_fn(dim, dim, |r, c| match (r < n, c < n) {
-                        (true, true) => -ete[(r, c)],
-                        (false, false) if r == c && (row..row + rows).contains(&(r - n)) => 1.0,
-                        _ => 0.0,
-                    });
-                    dense.push((taus[a].0 + jb, d));
+                    let mut rs = Vec::new();
+                    for r in row..row + rows {
+                        rs.push((-1.0, (0..dim).map(|c| if c < n { u[a].e[(r, c)] } else { 0.0 }).collect()));
+                        rs.push((1.0, unit(n + r)));
+                    }
+                    rank_one.push((taus[a].0 + jb, rs));
                     row += rows;
                 }
             }
-            dense.push((t_var, FMat::from_fn(dim, dim, |r, c| if r == c { -1.0 } else { 0.0 })));
-            blocks.push(Block { dim, congruences: vec![j, a_bar], terms, dense });
+            rank_one.push((t_var, (0..dim).map(|i| (-1.0, unit(i))).collect()));
+            blocks.push(Block::new(dim, vec![j, a_bar], terms, rank_one));
             // P_a ⪰ 0.
-            blocks.push(Block { dim: n, congruences: vec![FMat::identity(n, n)], terms: vec![(a, 1.0, 0)], dense: Vec::new() });
+            blocks.push(Block::new(n, vec![FMat::identity(n, n)], vec![(a, 1.0, 0)], Vec::new()));
         }
         Self { n, modes, nsym, taus, t_var, len: t_var + 1, blocks }
     }
@@ -237,18 +264,23 @@ impl Problem {
             let vs: Vec<FMat> = block.congruences.iter().map(|v| v * &s).collect();
             let nv = block.congruences.len();
             let c: Vec<Vec<FMat>> = (0..nv).map(|v| (0..nv).map(|w| &vs[v] * block.congruences[w].transpose()).collect()).collect();
-            // For the dense variables' cross terms with the P_b: V S D S Vᵀ.
-            let vsdsv: Vec<Vec<FMat>> = block.dense.iter().map(|(_, d)| vs.iter().map(|vsm| vsm * d * vsm.transpose()).collect()).collect();
+            // The dense variables through their rank-one terms: G = uᵀ S u, Y_v = V S u.
+            let su = &s * &block.u;
+            let gram = block.u.transpose() * &su;
+            let y: Vec<FMat> = block.congruences.iter().map(|v| v * &su).collect();
+            let nr = block.sign.len();
             for &(b, alpha, v) in &block.terms {
                 for l in 0..n {
                     for k in 0..=l {
                         let i = b * nsym + packed(k, l);
                         // −tr(S α Vᵀ B_kl V) = −α Σ (V S Vᵀ)_qp.
                         g[i] -= alpha * unit_entries(k, l).map(|(p, q)| c[v][v][(q, p)]).sum::<f64>();
-                        for (dv, (var, _)) in block.dense.iter().enumerate() {
-                            let e = alpha * unit_entries(k, l).map(|(p, q)| vsdsv[dv][v][(q, p)]).sum::<f64>();
-                            h[(i, *var)] += e;
-                            h[(*var, i)] += e;
+                        // tr(S α Vᵀ B_kl V S D_d) = α Σ_r σ_r Σ_(p,q) Y_qr Y_pr.
+                        for r in 0..nr {
+                            let var = block.dense[block.owner[r]].0;
+                            let e = alpha * block.sign[r] * unit_entries(k, l).map(|(p, q)| y[v][(q, r)] * y[v][(p, r)]).sum::<f64>();
+                            h[(i, var)] += e;
+                            h[(var, i)] += e;
                         }
                     }
                 }
@@ -263,11 +295,12 @@ impl Problem {
                     }
                 }
             }
-            for (var, d) in &block.dense {
-                let sds = &s * d * &s;
-                g[*var] -= trace_product(&s, d);
-                for (var2, d2) in &block.dense {
-                    h[(*var, *var2)] += trace_product(&sds, d2);
+            // −tr(S D_d) = −Σ_r σ_r G_rr; tr(S D_d S D_e) = Σ σ_r σ_q G_rq².
+            for r in 0..nr {
+                let var = block.dense[block.owner[r]].0;
+                g[var] -= block.sign[r] * gram[(r, r)];
+                for q in 0..nr {
+                    h[(var, block.dense[block.owner[q]].0)] += block.sign[r] * block.sign[q] * gram[(r, q)] * gram[(r, q)];
                 }
             }
         }
@@ -325,17 +358,6 @@ impl SymKron {
             }
         }
     }
-}
-
-/// `tr(A B)` for symmetric `B`.
-fn trace_product(a: &FMat, b: &FMat) -> f64 {
-    let mut s = 0.0;
-    for j in 0..a.ncols() {
-        for i in 0..a.nrows() {
-            s += a[(i, j)] * b[(i, j)];
-        }
-    }
-    s
 }
 
 /// Maximise the common strictness `t` of the certificate blocks in the
