@@ -18,8 +18,13 @@
 //! uncertainty). Why a solver of its own: the Hessian of `−log det F_a`
 //! has a closed form in the small matrices `V S Wᵀ` (`S = F_a⁻¹`, `V, W`
 //! among `J, Ā`), because each `P_b` enters by a congruence; clarabel forms
-//! and factors the general KKT system instead, 288 ms against a few ms here
-//! (paper-physical's robust SDP, `cargo bench -p exo-synth`).
+//! and factors the general KKT system instead. Paper-physical's robust SDP
+//! (206 variables, 55 Newton steps): 47–58 ms here against clarabel's
+//! 505–531 ms (`cargo bench -p exo-synth`, back to back, 2026-12-22).
+//!
+//! Not a general SDP solver: no infeasibility certificate (the refusals'
+//! evidence stays clarabel's dual bound), and a dense Newton system, so
+//! problems of more than 800 variables go to clarabel directly.
 
 use crate::dense::Mat;
 use crate::lmi::ClosedLoopUncertainty;

@@ -530,6 +530,21 @@ fn weakest_block(a_bal: &[Mat], u_bal: Option<&[ClosedLoopUncertainty]>, chain: 
 /// first in the list of what was tried.
 fn by_barrier(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>, coordinates: &Balance) -> Result<Certificate, Attempt> {
     let (a_bal, u_bal) = balance(closed, unc, coordinates);
+    let t0 = std::time::Instant::now();
+    let result = crate::barrier::maximise_strictness(&a_bal, chain, u_bal.as_deref(), sdp::iteration_cap(MAX_NEWTON_STEPS));
+    if std::env::var_os("EXO_SDP_DEBUG").is_some() {
+        match &result {
+            Ok(p) => eprintln!(
+                "barrier: {} modes of {} states: {} Newton steps, t = {:.4e}, {:?}",
+                closed.len(),
+                closed[0].rows(),
+                p.newton_steps,
+                p.t,
+                t0.elapsed()
+            ),
+            Err(f) => eprintln!("barrier: {} modes of {} states: {f}, {:?}", closed.len(), closed[0].rows(), t0.elapsed()),
+        }
+    }
     let mut failed = Attempt {
         strategy: BARRIER,
         status: sdp::Status::Solved,
@@ -538,7 +553,7 @@ fn by_barrier(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>
         tightest_mode: None,
         dual_bound: None,
     };
-    let point = match crate::barrier::maximise_strictness(&a_bal, chain, u_bal.as_deref(), sdp::iteration_cap(MAX_NEWTON_STEPS)) {
+    let point = match result {
         Ok(point) => point,
         Err(f) => {
             failed.iterations = f.newton_steps();
