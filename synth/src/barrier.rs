@@ -521,6 +521,8 @@ mod tests {
     fn the_step_budget_is_kept() {
         let r = maximise_strictness(&[Mat::diag(&[0.5])], &Mat::identity(1), None, 2);
         assert!(matches!(r, Err(Failure::StepLimit { newton_steps: 2, .. })), "{r:?}");
+        // What a failed attempt reports as its iterations.
+        assert_eq!(r.unwrap_err().newton_steps(), 2);
     }
 
     #[test]
