@@ -412,7 +412,12 @@ pub fn maximise_strictness(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoop
         }
         weight *= GROWTH;
     }
-    let p = (0..pr.modes).map(|b| Mat::from_fn(pr.n, pr.n, |i, j| pr.p_of(&x, b)[(i, j)])).collect();
+    let p = (0..pr.modes)
+        .map(|b| {
+            let pb = pr.p_of(&x, b);
+            Mat::from_fn(pr.n, pr.n, |i, j| pb[(i, j)])
+        })
+        .collect();
     let tau = pr.taus.iter().map(|&(start, count)| x[start..start + count].to_vec()).collect();
     Ok(Point { p, tau, t: x[pr.t_var], newton_steps: steps })
 }

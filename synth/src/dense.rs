@@ -239,41 +239,28 @@ pub struct Cholesky {
 
 impl Cholesky {
     /// Factor `a`; `None` when a pivot is not positive (not PD to working precision).
-    ///
-    /// Right-looking, by rows: each entry gets `a_ij − l_i0 l_j0 − l_i1 l_j1 − …`
-    /// in that order, as the textbook inner-product form computes it (the
-    /// same bits), but the updates are contiguous row slices that the
-    /// compiler vectorises (the barrier method's Newton systems are 206 × 206).
     pub fn new(a: &Mat) -> Option<Self> {
         let n = a.rows;
-        let mut w = a.data.clone();
-        let mut column = vec![0.0; n];
+        let mut l = Mat::zeros(n, n);
         for j in 0..n {
-            let d = w[j * n + j];
+            let mut d = a[(j, j)];
+            for k in 0..j {
+                d -= l[(j, k)] * l[(j, k)];
+            }
             if !(d > 0.0) || !d.is_finite() {
                 return None;
             }
             let djj = d.sqrt();
-            w[j * n + j] = djj;
+            l[(j, j)] = djj;
             for i in j + 1..n {
-                w[i * n + j] /= djj;
-                column[i] = w[i * n + j];
-            }
-            for i in j + 1..n {
-                let lij = column[i];
-                let row = &mut w[i * n + j + 1..=i * n + i];
-                for (x, &lkj) in row.iter_mut().zip(&column[j + 1..=i]) {
-                    *x -= lij * lkj;
+                let mut s = a[(i, j)];
+                for k in 0..j {
+                    s -= l[(i, k)] * l[(j, k)];
                 }
+                l[(i, j)] = s / djj;
             }
         }
-        // Only the lower triangle is the factor.
-        for i in 0..n {
-            for j in i + 1..n {
-                w[i * n + j] = 0.0;
-            }
-        }
-        Some(Self { l: Mat { rows: n, cols: n, data: w } })
+        Some(Self { l })
     }
 
     /// Solve `A X = B`.
@@ -316,11 +303,6 @@ impl Cholesky {
 
     pub fn inverse(&self) -> Mat {
         self.solve(&Mat::identity(self.l.rows))
-    }
-
-    /// `log det A = 2 Σ log Lᵢᵢ`.
-    pub fn log_det(&self) -> f64 {
-        (0..self.l.rows).map(|i| 2.0 * self.l[(i, i)].ln()).sum()
     }
 
     /// Cheap lower bound of the 2-norm condition number: (max Lᵢᵢ / min Lᵢᵢ)².

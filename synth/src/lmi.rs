@@ -576,7 +576,7 @@ fn by_barrier(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]>
 }
 
 /// The barrier method's name in reports, and its Newton step budget (the
-/// certificates of the shipped subjects take 60–90).
+/// certificates of the shipped subjects take 44–55).
 pub const BARRIER: &str = "barrier";
 const MAX_NEWTON_STEPS: u32 = 400;
 
