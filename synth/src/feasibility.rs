@@ -262,4 +262,49 @@ mod tests {
         let motor = s.robot.n_r * wheel;
         assert!((r.motor_speed_peak_rad_s / motor - 1.0).abs() < 0.005, "{} vs {motor}", r.motor_speed_peak_rad_s);
     }
+
+    #[test]
+    fn the_motor_torque_includes_the_wheels_inertia_at_the_spring_corrected_acceleration() {
+        // α_w = φ̈ + τ̈_r / K_s (eq. 3 differentiated twice), and the motor
+        // carries τ_m = (J_w α_w + τ_gear) / N_r + k_t I_0 sgn ω_m. The oracle
+        // takes τ̈_r by its own second difference at a step 40× finer than the
+        // check's, on 20 000 points, and writes the gear and friction terms
+        // out here rather than calling `motor`. It returns the peak motor
+        // torque and the RMS current, with the spring's part of α_w scaled by
+        // `spring` (1 is the model; 0 is the knee's acceleration alone).
+        let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper-physical.toml"));
+        let s = Subject::load(path).unwrap();
+        let (r, a) = (&s.robot, &s.actuator);
+        let period = s.gait_demand.stride_s as f64;
+        let h = 1.0 / (40.0 * POINTS as f64);
+        let torque = |x: f64| gait_at(&s, x.rem_euclid(1.0)).1;
+        let (kt, friction) = (a.torque_constant_nm_a as f64, a.torque_constant_nm_a as f64 * a.no_load_current_a as f64);
+        let oracle = |spring: f64| {
+            let (mut peak, mut square) = (0.0f64, 0.0);
+            for k in 0..20_000 {
+                let x = k as f64 / 20_000.0;
+                let ([_, dphi, ddphi], tau) = gait_at(&s, x);
+                let step = h * period;
+                let dtau = (torque(x + h) - torque(x - h)) / (2.0 * step);
+                let ddtau = (torque(x + h) - 2.0 * tau + torque(x - h)) / (step * step);
+                let omega_w = dphi + dtau / r.k_s;
+                let alpha_w = ddphi + spring * ddtau / r.k_s;
+                let gear =
+                    if tau * omega_w >= 0.0 { tau / a.gear_efficiency_forward as f64 } else { tau * a.gear_efficiency_backward as f64 };
+                let tau_m = (r.j_w * alpha_w + gear) / r.n_r + friction * omega_w.signum();
+                peak = peak.max(tau_m.abs());
+                square += (tau_m / kt).powi(2);
+            }
+            (peak, (square / 20_000.0).sqrt())
+        };
+        let (peak, rms) = oracle(1.0);
+        let (knee_only_peak, knee_only_rms) = oracle(0.0);
+        // The spring's part matters here (about 20 % of the peak and 9 % of
+        // the RMS on this subject), else this would test the knee alone.
+        assert!(knee_only_peak / peak > 1.1 && knee_only_rms / rms > 1.05, "{peak} vs {knee_only_peak}; {rms} vs {knee_only_rms}");
+        let required = check(&s).required;
+        assert!((required.motor_torque_peak_nm / peak - 1.0).abs() < 0.01, "{} vs {peak}", required.motor_torque_peak_nm);
+        assert!((required.motor_current_peak_a / (peak / kt) - 1.0).abs() < 0.01, "{} vs {}", required.motor_current_peak_a, peak / kt);
+        assert!((required.motor_current_rms_a / rms - 1.0).abs() < 0.01, "{} vs {rms}", required.motor_current_rms_a);
+    }
 }
