@@ -341,55 +341,101 @@ fn run(syn: &Synthesis, closed: &[Mat], e: &[Mat], outs: &[Outputs], strides: us
 /// The row `[r, s₁, s₂]` of `C̄ Ā⋯` (loop states, then each input's two lags)
 /// runs backwards as `r ← r A_a`, `s₂ ← r E_a + p s₂`,
 /// `s₁ ← (1 − p) s₂ + p s₁` (the old `s₂`), an `n × n` product per step.
+/// All [`OUTPUTS`] rows step together, stored state by state with the
+/// outputs innermost (a fixed-length axis the compiler vectorises); each
+/// output's sums run in the same order as one row's would.
 fn deviation_gains(closed: &[Mat], e: &[Mat], outs: &[Outputs], r: &Run, p: f64) -> Vec<[f64; OUTPUTS]> {
     let n = closed[0].rows();
-    let modes: Vec<(&[f64], &[f64])> = closed.iter().zip(e).map(|(a, e)| (a.as_slice(), e.as_slice())).collect();
-    let mut row = vec![0.0; OUTPUTS * n];
-    let mut next = vec![0.0; OUTPUTS * n];
+    // Per mode, the columns of `[A_a E_a]` one after another: `(A_a E_a)ᵀ` row-major.
+    let modes: Vec<Vec<f64>> = closed.iter().zip(e).map(|(a, e)| a.hstack(e).t().as_slice().to_vec()).collect();
+    // The loop states' part of the row, then (in `next`) `r E_a`'s two columns.
+    let mut row: Vec<Lanes> = vec![[0.0; OUTPUTS]; n + 2];
+    let mut next: Vec<Lanes> = vec![[0.0; OUTPUTS]; n + 2];
     (0..r.outputs.len())
         .map(|i| {
             let t = r.last + i;
             let out = &outs[r.modes[t]];
-            row.copy_from_slice(out.c.as_slice());
-            // (s₁, s₂) per output and input: Δw_j = s₂ enters through D.
-            let mut lags = [[[0.0f64; 2]; 2]; OUTPUTS];
-            for (y, lag) in lags.iter_mut().enumerate() {
-                for (j, l) in lag.iter_mut().enumerate() {
-                    l[1] = out.d[(y, j)];
-                }
+            for (q, rq) in row[..n].iter_mut().enumerate() {
+                *rq = std::array::from_fn(|y| out.c[(y, q)]);
             }
-            let start = row.iter().chain(lags.iter().flatten().flatten()).fold(0.0f64, |m, v| m.max(v.abs()));
-            let mut g = [0.0; OUTPUTS];
-            for k in (0..t).rev() {
-                for (gy, lag) in g.iter_mut().zip(&lags) {
-                    *gy += (0..2).map(|j| (lag[j][0] * (1.0 - p)).abs() * r.input_peaks[j]).sum::<f64>();
-                }
-                let (a, e) = modes[r.modes[k]];
-                let mut largest = 0.0f64;
-                for ((ry, ny), lag) in row.chunks_exact(n).zip(next.chunks_exact_mut(n)).zip(lags.iter_mut()) {
-                    ny.fill(0.0);
-                    let mut re = [0.0; 2];
-                    for ((&rq, aq), eq) in ry.iter().zip(a.chunks_exact(n)).zip(e.chunks_exact(2)) {
-                        for (v, &aqj) in ny.iter_mut().zip(aq) {
-                            *v += rq * aqj;
-                        }
-                        re[0] += rq * eq[0];
-                        re[1] += rq * eq[1];
-                    }
-                    largest = ny.iter().fold(largest, |m, v| m.max(v.abs()));
-                    for (l, re) in lag.iter_mut().zip(re) {
-                        *l = [(1.0 - p) * l[1] + p * l[0], re + p * l[1]];
-                        largest = largest.max(l[0].abs()).max(l[1].abs());
-                    }
-                }
-                std::mem::swap(&mut row, &mut next);
-                if largest < TRUNCATION * start {
-                    break;
-                }
-            }
-            g
+            // (s₁, s₂) per input, over the outputs: Δw_j = s₂ enters through D.
+            let lags: [[Lanes; 2]; 2] = std::array::from_fn(|j| [[0.0; OUTPUTS], std::array::from_fn(|y| out.d[(y, j)])]);
+            backward_sum(&mut row, &mut next, lags, &modes, &r.modes[..t], r.input_peaks, p)
         })
         .collect()
+}
+
+/// The outputs' lanes: one value per linear output.
+type Lanes = [f64; OUTPUTS];
+
+/// One tick's `g_y`: the row `row` (its first `n` entries) and the lags
+/// `lags` run back along `schedule`, latest first, until the response is
+/// below [`TRUNCATION`] of its start; `next` is scratch of the same size.
+#[inline(always)]
+fn backward_sum(
+    row: &mut Vec<Lanes>,
+    next: &mut Vec<Lanes>,
+    mut lags: [[Lanes; 2]; 2],
+    modes: &[Vec<f64>],
+    schedule: &[usize],
+    peaks: [f64; 2],
+    p: f64,
+) -> Lanes {
+    let n = row.len() - 2;
+    // Maxima lane by lane, then across the lanes: the same maximum, without
+    // a chain through every entry.
+    let largest_of = |values: &mut dyn Iterator<Item = &Lanes>| {
+        let lanes = values.fold([0.0f64; OUTPUTS], |m, v| std::array::from_fn(|y| m[y].max(v[y].abs())));
+        lanes.into_iter().fold(0.0f64, f64::max)
+    };
+    let start = largest_of(&mut row[..n].iter().chain(lags.iter().flatten()));
+    let mut g = [0.0; OUTPUTS];
+    for &a in schedule.iter().rev() {
+        for (y, gy) in g.iter_mut().enumerate() {
+            *gy += (lags[0][0][y] * (1.0 - p)).abs() * peaks[0] + (lags[1][0][y] * (1.0 - p)).abs() * peaks[1];
+        }
+        // [A_a E_a]'s columns (stored transposed) two at a time:
+        // independent sums in flight, each over the states in order.
+        let columns = &modes[a];
+        let mut chunks = next.chunks_exact_mut(2);
+        for (out, c) in (&mut chunks).zip(columns.chunks_exact(2 * n)) {
+            out.copy_from_slice(&products::<2>(&row[..n], c));
+        }
+        for (out, c) in chunks.into_remainder().iter_mut().zip(columns.chunks_exact(2 * n).remainder().chunks_exact(n)) {
+            *out = products::<1>(&row[..n], c)[0];
+        }
+        let re = [next[n], next[n + 1]];
+        for (lag, rej) in lags.iter_mut().zip(&re) {
+            for y in 0..OUTPUTS {
+                let (s1, s2) = (lag[0][y], lag[1][y]);
+                lag[0][y] = (1.0 - p) * s2 + p * s1;
+                lag[1][y] = rej[y] + p * s2;
+            }
+        }
+        let largest = largest_of(&mut next[..n].iter().chain(lags.iter().flatten()));
+        std::mem::swap(row, next);
+        if largest < TRUNCATION * start {
+            break;
+        }
+    }
+    g
+}
+
+/// `row · [c_1 … c_K]` over the outputs: `K` columns of length `n` one
+/// after another in `columns`, each sum over the states in order.
+#[inline(always)]
+fn products<const K: usize>(row: &[Lanes], columns: &[f64]) -> [Lanes; K] {
+    let n = row.len();
+    let mut sum = [[0.0; OUTPUTS]; K];
+    for (q, rq) in row.iter().enumerate() {
+        for (c, s) in sum.iter_mut().enumerate() {
+            let cq = columns[c * n + q];
+            for (v, &x) in s.iter_mut().zip(rq) {
+                *v += x * cq;
+            }
+        }
+    }
+    sum
 }
 
 /// The quantities whose peak on the declared gait is over their limit,
@@ -499,6 +545,87 @@ mod tests {
     use super::*;
     use crate::random::Lcg;
     use std::path::Path;
+
+    /// The backward sums as first written, one output row at a time
+    /// (a peer of [`deviation_gains`]'s lane layout, the same arithmetic).
+    fn row_by_row(closed: &[Mat], e: &[Mat], outs: &[Outputs], r: &Run, p: f64) -> Vec<[f64; OUTPUTS]> {
+        let n = closed[0].rows();
+        let modes: Vec<(&[f64], &[f64])> = closed.iter().zip(e).map(|(a, e)| (a.as_slice(), e.as_slice())).collect();
+        let mut row = vec![0.0; OUTPUTS * n];
+        let mut next = vec![0.0; OUTPUTS * n];
+        (0..r.outputs.len())
+            .map(|i| {
+                let t = r.last + i;
+                let out = &outs[r.modes[t]];
+                row.copy_from_slice(out.c.as_slice());
+                // (s₁, s₂) per output and input: Δw_j = s₂ enters through D.
+                let mut lags = [[[0.0f64; 2]; 2]; OUTPUTS];
+                for (y, lag) in lags.iter_mut().enumerate() {
+                    for (j, l) in lag.iter_mut().enumerate() {
+                        l[1] = out.d[(y, j)];
+                    }
+                }
+                let start = row.iter().chain(lags.iter().flatten().flatten()).fold(0.0f64, |m, v| m.max(v.abs()));
+                let mut g = [0.0; OUTPUTS];
+                for k in (0..t).rev() {
+                    for (gy, lag) in g.iter_mut().zip(&lags) {
+                        *gy += (0..2).map(|j| (lag[j][0] * (1.0 - p)).abs() * r.input_peaks[j]).sum::<f64>();
+                    }
+                    let (a, e) = modes[r.modes[k]];
+                    let mut largest = 0.0f64;
+                    for ((ry, ny), lag) in row.chunks_exact(n).zip(next.chunks_exact_mut(n)).zip(lags.iter_mut()) {
+                        ny.fill(0.0);
+                        let mut re = [0.0; 2];
+                        for ((&rq, aq), eq) in ry.iter().zip(a.chunks_exact(n)).zip(e.chunks_exact(2)) {
+                            for (v, &aqj) in ny.iter_mut().zip(aq) {
+                                *v += rq * aqj;
+                            }
+                            re[0] += rq * eq[0];
+                            re[1] += rq * eq[1];
+                        }
+                        largest = ny.iter().fold(largest, |m, v| m.max(v.abs()));
+                        for (l, re) in lag.iter_mut().zip(re) {
+                            *l = [(1.0 - p) * l[1] + p * l[0], re + p * l[1]];
+                            largest = largest.max(l[0].abs()).max(l[1].abs());
+                        }
+                    }
+                    std::mem::swap(&mut row, &mut next);
+                    if largest < TRUNCATION * start {
+                        break;
+                    }
+                }
+                g
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_lane_layout_gives_the_row_by_row_sums_bit_for_bit() {
+        // Random 3-mode loops of 7 and 8 states (an odd and an even number
+        // of columns in [A E]) on a random mode schedule.
+        let mut rng = Lcg(5);
+        for n in [7, 8] {
+            let mut random = |rows: usize, cols: usize, scale: f64| {
+                let v: Vec<f64> = (0..rows * cols).map(|_| scale * (rng.next_f64() - 0.5)).collect();
+                Mat::from_fn(rows, cols, |i, j| v[i * cols + j])
+            };
+            let closed: Vec<Mat> = (0..3)
+                .map(|_| {
+                    let a = random(n, n, 1.0);
+                    a.scale(0.97 / crate::spectral::spectral_radius(&a))
+                })
+                .collect();
+            let e: Vec<Mat> = (0..3).map(|_| random(n, 2, 1.0)).collect();
+            let outs: Vec<Outputs> = (0..3).map(|_| Outputs { c: random(OUTPUTS, n, 2.0), d: random(OUTPUTS, 2, 1.0) }).collect();
+            let modes: Vec<usize> = (0..300).map(|t| (t / 7 + t / 13) % 3).collect();
+            let r = Run { modes, outputs: vec![[0.0; OUTPUTS]; 60], last: 240, input_peaks: [1.3, 7.0] };
+            let (lanes, rows) = (deviation_gains(&closed, &e, &outs, &r, 0.8), row_by_row(&closed, &e, &outs, &r, 0.8));
+            for (t, (a, b)) in lanes.iter().zip(&rows).enumerate() {
+                assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "n {n}, tick {t}: {a:?} vs {b:?}");
+                assert!(a.iter().all(|&v| v > 0.0 && v.is_finite()), "n {n}, tick {t}: {a:?}");
+            }
+        }
+    }
 
     #[test]
     fn the_motor_bound_holds_over_its_box_and_is_the_model_at_its_centre() {
