@@ -66,7 +66,13 @@ pub struct VertexCheck {
     pub covered: usize,
     /// Smallest Lyapunov decrease of the robust certificate over all vertices.
     pub worst_decrease: f64,
-    /// Largest second-moment radius of the vertices it does not cover (< 1).
+    /// Vertices it does not cover, proved mean-square stable by their own
+    /// coupled Lyapunov certificate ([`lmi::lyapunov_equation_decrease`]).
+    pub own_certificate: usize,
+    /// The smallest decrease of those own certificates (∞ when none).
+    pub worst_own_decrease: f64,
+    /// Largest second-moment radius of the vertices neither certificate
+    /// covers (< 1; 0 when none).
     pub worst_radius: f64,
 }
 
@@ -514,8 +520,10 @@ fn robust_proof(syn: &Synthesis, k: &[Mat], scale: &lmi::Balance, proof: &'stati
 }
 
 /// The vertex models' closed loops with the shipped gains: each covered by
-/// the robust certificate (its Lyapunov decrease holds there), or else
-/// mean-square stable by its own second-moment spectral radius. A vertex
+/// the robust certificate (its Lyapunov decrease holds there), or else by
+/// its own coupled Lyapunov certificate (one linear solve, checked), or
+/// else mean-square stable by its own second-moment spectral radius (a
+/// dense eigen-decomposition, several times the solve's cost). A vertex
 /// whose radius is ≥ 1 is evidence against the design: refused.
 fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &lmi::Balance) -> Result<Option<VertexCheck>, DesignError> {
     let an = syn.analysis;
@@ -525,22 +533,47 @@ fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &l
     let vertices = uncertainty::vertices(&an.ranges);
     // Each vertex on its own (on all cores): the decrease of the certificate's
     // P_a on the vertex system, which proves it mean-square stable (coupled
-    // Lyapunov) when positive; otherwise its own radius decides.
-    let outcomes: Vec<(f64, Option<f64>)> = vertices
+    // Lyapunov) when positive; otherwise its own certificate's, then its own
+    // radius decides.
+    enum Own {
+        Covered,
+        Certificate(f64),
+        Radius(f64),
+    }
+    let outcomes: Vec<(f64, Own)> = vertices
         .par_iter()
         .map(|vertex| {
             let closed: Vec<Mat> = an.phys.iter().zip(k).map(|(p, k)| syn.closed_loop_of(&uncertainty::perturbed(p, vertex), k)).collect();
             let (decrease, _) = lmi::verify(cert, &closed, &syn.chain, None, scale);
-            (decrease, (!(decrease > 0.0)).then(|| spectral::mss_radius(&closed, &syn.chain)))
+            if decrease > 0.0 {
+                return (decrease, Own::Covered);
+            }
+            let own = lmi::lyapunov_equation_decrease(&closed, &syn.chain, scale);
+            (decrease, if own > 0.0 { Own::Certificate(own) } else { Own::Radius(spectral::mss_radius(&closed, &syn.chain)) })
         })
         .collect();
     // In the vertices' order: the first that fails is the one named.
-    let mut check = VertexCheck { count: vertices.len(), covered: 0, worst_decrease: f64::INFINITY, worst_radius: 0.0 };
-    for (vertex, (decrease, radius)) in vertices.iter().zip(outcomes) {
+    let mut check = VertexCheck {
+        count: vertices.len(),
+        covered: 0,
+        worst_decrease: f64::INFINITY,
+        own_certificate: 0,
+        worst_own_decrease: f64::INFINITY,
+        worst_radius: 0.0,
+    };
+    for (vertex, (decrease, own)) in vertices.iter().zip(outcomes) {
         check.worst_decrease = check.worst_decrease.min(decrease);
-        let Some(radius) = radius else {
-            check.covered += 1;
-            continue;
+        let radius = match own {
+            Own::Covered => {
+                check.covered += 1;
+                continue;
+            }
+            Own::Certificate(own) => {
+                check.own_certificate += 1;
+                check.worst_own_decrease = check.worst_own_decrease.min(own);
+                continue;
+            }
+            Own::Radius(radius) => radius,
         };
         check.worst_radius = check.worst_radius.max(radius);
         if !(radius < 1.0) {

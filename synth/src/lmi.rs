@@ -596,6 +596,26 @@ pub fn verify(
     weakest_block(&a_bal, u_bal.as_deref(), chain, &p_bal, &cert.tau)
 }
 
+/// A coupled Lyapunov certificate of `closed` found without an SDP: the
+/// solution of the linear coupled Lyapunov equations in the balanced
+/// coordinates ([`spectral::coupled_lyapunov_solution`]), scaled to
+/// `P̃_a ⪯ I`, then checked like any certificate. Its decrease `P̃_a − Ã_aᵀ
+/// Ψ̃_a Ã_a` (smallest eigenvalue over the modes, with `P̃_a`'s own) is
+/// returned: `> 0` proves the loop mean-square stable; anything else
+/// (including `−∞` when the equations cannot be solved) proves nothing.
+pub fn lyapunov_equation_decrease(closed: &[Mat], chain: &Mat, balance_by: &Balance) -> f64 {
+    let (a_bal, _) = balance(closed, None, balance_by);
+    let Some(p) = spectral::coupled_lyapunov_solution(&a_bal, chain) else {
+        return f64::NEG_INFINITY;
+    };
+    let largest = p.iter().filter_map(|p| spectral::symmetric_eigenvalues(p)?.last().copied()).fold(0.0, f64::max);
+    if !(largest > 0.0 && largest.is_finite()) {
+        return f64::NEG_INFINITY;
+    }
+    let p_bal: Vec<Mat> = p.iter().map(|p| p.scale(1.0 / largest)).collect();
+    weakest_block(&a_bal, None, chain, &p_bal, &[]).0
+}
+
 /// Largest γ for which the robust certificate `(P_a, τ_a)`, unchanged, still
 /// proves robust stability with the uncertainty `H` scaled by γ.
 ///
@@ -632,6 +652,32 @@ pub fn certified_scale(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: &[C
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_lyapunov_equation_proves_stability_exactly_below_radius_one() {
+        // Mean-square stable iff the coupled Lyapunov equations have a
+        // positive definite solution (Costa et al. 2005, Thm 3.9): on random
+        // 3-mode, 5-state loops scaled to second-moment radius 0.99 (by the
+        // dense eigenvalues of the operator, an independent test) it proves
+        // stability, and at 1.01 it must not.
+        let mut rng = crate::random::Lcg(3);
+        let chain = Mat::from_rows(&[&[0.6, 0.4, 0.0], &[0.0, 0.7, 0.3], &[0.5, 0.0, 0.5]]);
+        let identity = Balance::identity(5);
+        for case in 0..4 {
+            let raw: Vec<Mat> = (0..3)
+                .map(|_| {
+                    let v: Vec<f64> = (0..25).map(|_| rng.next_f64() - 0.5).collect();
+                    Mat::from_fn(5, 5, |i, j| v[5 * i + j])
+                })
+                .collect();
+            let r = spectral::mss_radius(&raw, &chain);
+            let scaled = |target: f64| -> Vec<Mat> { raw.iter().map(|a| a.scale((target / r).sqrt())).collect() };
+            let stable = lyapunov_equation_decrease(&scaled(0.99), &chain, &identity);
+            assert!(stable > 0.0, "case {case}: radius 0.99, decrease {stable:e}");
+            let unstable = lyapunov_equation_decrease(&scaled(1.01), &chain, &identity);
+            assert!(!(unstable > 0.0), "case {case}: radius 1.01, decrease {unstable:e}");
+        }
+    }
 
     #[test]
     fn the_barrier_method_reaches_clarabels_optimum() {

@@ -169,13 +169,24 @@ pub fn proof_report(d: &Design, verbose: bool) -> String {
                 v.count, v.worst_decrease
             );
         } else {
+            let mut own = Vec::new();
+            if v.own_certificate > 0 {
+                own.push(format!(
+                    "{} by their own coupled Lyapunov certificates (worst decrease {:.3e})",
+                    v.own_certificate, v.worst_own_decrease
+                ));
+            }
+            let by_radius = v.count - v.covered - v.own_certificate;
+            if by_radius > 0 {
+                own.push(format!("{by_radius} by their second-moment radius (≤ {:.6})", v.worst_radius));
+            }
             let _ = writeln!(
                 w,
-                "  range vertices            {} of {} true perturbed models covered by the certificate; the other {} mean-square stable on their own (radius ≤ {:.6})",
+                "  range vertices            {} of {} true perturbed models covered by the certificate; the other {} mean-square stable on their own: {}",
                 v.covered,
                 v.count,
                 v.count - v.covered,
-                v.worst_radius
+                own.join(", ")
             );
         }
     }

@@ -195,6 +195,41 @@ pub fn symmetric_second_moment_operator(closed: &[Mat], p: &Mat) -> Mat {
     op
 }
 
+/// The solution of the coupled Lyapunov equations
+/// `P_a − A_aᵀ Ψ_a A_a = I`, `Ψ_a = Σ_b p_ab P_b`, by one dense LU solve
+/// (no iteration, no SDP). The left side is `(I − T*)(P)`, `T*` the adjoint
+/// of the second-moment operator `T` under the trace inner product; in the
+/// basis of [`symmetric_second_moment_operator`] (Gram matrix `G`: 1 on the
+/// diagonal elements `E_ii`, 2 on `E_ij + E_ji`) its matrix is `G⁻¹ Tᵀ G`,
+/// so `(I − T)ᵀ (G c) = G e_I = e_I` gives the coordinates `c` of `P`.
+/// The closed loop is mean-square stable iff the solution is positive
+/// definite (Costa, Fragoso & Marques, *Discrete-Time Markov Jump Linear
+/// Systems*, 2005, Thm 3.9); nothing here checks that: see
+/// [`crate::lmi::lyapunov_equation_decrease`]. `None` when `I − T` is
+/// singular to working precision or the solution is not finite.
+pub fn coupled_lyapunov_solution(closed: &[Mat], p: &Mat) -> Option<Vec<Mat>> {
+    let n = closed[0].rows();
+    let ns = n * (n + 1) / 2;
+    let t = symmetric_second_moment_operator(closed, p);
+    let size = t.rows();
+    let system = faer::Mat::<f64>::from_fn(size, size, |i, j| if i == j { 1.0 } else { 0.0 } - t[(i, j)]);
+    let diagonal = |k: usize| (0..n).any(|i| i * (i + 1) / 2 + i == k);
+    let mut y = faer::Mat::<f64>::from_fn(size, 1, |i, _| if diagonal(i % ns) { 1.0 } else { 0.0 });
+    let lu = system.partial_piv_lu();
+    faer::linalg::solvers::SolveCore::solve_transpose_in_place_with_conj(&lu, faer::Conj::No, y.as_mut());
+    let solution: Vec<Mat> = (0..closed.len())
+        .map(|a| {
+            Mat::from_fn(n, n, |i, j| {
+                let (r, c) = (i.min(j), i.max(j));
+                let k = c * (c + 1) / 2 + r;
+                // c = G⁻¹ y: an off-diagonal coordinate is half of y's.
+                y[(a * ns + k, 0)] / if r == c { 1.0 } else { 2.0 }
+            })
+        })
+        .collect();
+    solution.iter().all(Mat::is_finite).then_some(solution)
+}
+
 /// Spectral radius of the second-moment operator: the closed loop is
 /// mean-square stable iff it is below 1.
 ///
@@ -255,6 +290,31 @@ mod tests {
         let iter = mss_radius_by_iteration(&[a1, a2], &p, 4000);
         assert!((full - sym).abs() < 1e-12, "{full} vs {sym}");
         assert!((full - iter).abs() < 1e-6, "{full} vs {iter}");
+    }
+
+    #[test]
+    fn the_coupled_lyapunov_solution_is_the_fixed_points_limit() {
+        // The oracle: `crate::carried::coupled_lyapunov`, the fixed-point
+        // iteration P ← I + A_aᵀ Ψ_a A_a from P = I (a different method), on
+        // random 3-mode, 4-state loops scaled to mean-square radius 0.9.
+        let mut rng = crate::random::Lcg(11);
+        let chain = Mat::from_rows(&[&[0.6, 0.4, 0.0], &[0.0, 0.7, 0.3], &[0.5, 0.0, 0.5]]);
+        for case in 0..4 {
+            let raw: Vec<Mat> = (0..3)
+                .map(|_| {
+                    let v: Vec<f64> = (0..16).map(|_| rng.next_f64() - 0.5).collect();
+                    Mat::from_fn(4, 4, |i, j| v[4 * i + j])
+                })
+                .collect();
+            let c = (0.9 / mss_radius(&raw, &chain)).sqrt();
+            let closed: Vec<Mat> = raw.iter().map(|a| a.scale(c)).collect();
+            let direct = coupled_lyapunov_solution(&closed, &chain).expect("solvable");
+            let (fixed_point, _) = crate::carried::coupled_lyapunov(&closed, &chain).expect("converges");
+            for (a, (d, f)) in direct.iter().zip(&fixed_point).enumerate() {
+                let gap = (d - f).max_abs();
+                assert!(gap <= 1e-9 * f.max_abs(), "case {case}, mode {a}: {gap:e}");
+            }
+        }
     }
 
     #[test]
