@@ -598,10 +598,48 @@ fn joined<T>(handle: std::thread::ScopedJoinHandle<'_, T>) -> T {
 /// Compile and prove a subject. Returns a design only if every proof passed.
 pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
     let t0 = Instant::now();
-    let feasibility = crate::feasibility::check(subject);
-    if !feasibility.feasible && !feasibility.simulation_only {
-        return Err(DesignError::Infeasible(Box::new(feasibility)));
+    // The feasibility check (the declared gait's inverse dynamics at 4000
+    // points, about 6 ms) runs on its own thread while this one builds the
+    // model and the regulator; an infeasible subject is still refused first,
+    // whatever else would fail.
+    let (sender, receiver) = std::sync::mpsc::channel();
+    std::thread::scope(|scope| {
+        scope.spawn(move || {
+            // Sending fails only once nothing waits for the result.
+            let _ = sender.send(crate::feasibility::check(subject));
+        });
+        let mut feasibility = PendingFeasibility { receiver: &receiver, received: None };
+        compile_with(subject, t0, &mut feasibility).map_err(|e| match feasibility.wait() {
+            Err(infeasible) => infeasible,
+            Ok(_) => e,
+        })
+    })
+}
+
+/// The feasibility check's result from its thread, received once.
+struct PendingFeasibility<'a> {
+    receiver: &'a std::sync::mpsc::Receiver<crate::feasibility::Feasibility>,
+    received: Option<crate::feasibility::Feasibility>,
+}
+
+impl PendingFeasibility<'_> {
+    /// The check's result, or the refusal of an infeasible subject (unless
+    /// it is for simulation only).
+    fn wait(&mut self) -> Result<&crate::feasibility::Feasibility, DesignError> {
+        if self.received.is_none() {
+            // The thread only fails to send when it panicked; the scope then
+            // resumes that panic.
+            self.received = self.receiver.recv().ok();
+        }
+        match &self.received {
+            Some(f) if !f.feasible && !f.simulation_only => Err(DesignError::Infeasible(Box::new(f.clone()))),
+            Some(f) => Ok(f),
+            None => Err(DesignError::NoVerdict { proof: "feasibility check", detail: "its thread stopped without a result".into() }),
+        }
     }
+}
+
+fn compile_with(subject: &Subject, t0: Instant, feasibility: &mut PendingFeasibility) -> Result<Design, DesignError> {
     let analysis = analyse(subject)?;
     let syn = Synthesis::new(subject, &analysis)?;
     let t_model = t0.elapsed();
@@ -611,8 +649,10 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
         MuSetting::Value(m) => (Mu::Finite(m), Vec::new()),
         MuSetting::Word(MuWord::Inf) => (Mu::Infinite, Vec::new()),
         MuSetting::Word(MuWord::Auto) => {
+            // The search takes seconds: not for an infeasible subject.
+            let simulation_only = feasibility.wait()?.simulation_only;
             let table = search_mu(&syn);
-            match choose_mu(&table, !feasibility.simulation_only) {
+            match choose_mu(&table, !simulation_only) {
                 Some(m) => (m, table),
                 None if choose_mu(&table, false).is_some() => {
                     return Err(DesignError::Proof {
@@ -647,6 +687,7 @@ pub fn compile(subject: &Subject) -> Result<Design, DesignError> {
     let t2 = Instant::now();
     let solution = syn.regulate(mu)?;
     let t_rec = t2.elapsed();
+    let feasibility = feasibility.wait()?.clone();
 
     let t3 = Instant::now();
     let k64: Vec<Mat> = solution.k.iter().map(|k| analysis.split.embed_gain(k, STATE_DIM)).collect();

@@ -41,6 +41,14 @@ fn table_one_as_printed_cannot_walk_at_2_kmh_and_is_refused_unless_marked_for_si
         }
         other => panic!("expected an infeasibility refusal, got {:?}", other.map(|_| ())),
     }
+    // The check runs on its own thread beside the model and the regulator;
+    // its refusal still comes first, also where the μ search would refuse.
+    s.robust.method = exo_runtime::core::settings::Method::Rlqr;
+    s.robust.mu = exo_synth::params::MuSetting::Word(exo_synth::params::MuWord::Auto);
+    match design::compile(&s) {
+        Err(DesignError::Infeasible(_)) => {}
+        other => panic!("expected an infeasibility refusal, got {:?}", other.map(|_| ())),
+    }
 }
 
 #[test]
