@@ -274,16 +274,33 @@ impl Problem {
             let gram = block.u.transpose() * &su;
             let y: Vec<FMat> = block.congruences.iter().map(|v| v * &su).collect();
             let nr = block.sign.len();
+            // tr(S α Vᵀ B_kl V S D_d) = α Σ_(p,q) M_qp, M = Σ_{r of d} σ_r Y_r Y_rᵀ
+            // (Y_r column r of Y_v): one n × n matrix per congruence and
+            // dense variable, then two entries per B_kl.
+            let cross: Vec<Vec<FMat>> = y
+                .iter()
+                .map(|yv| {
+                    let mut m = vec![FMat::zeros(n, n); block.dense.len()];
+                    for r in 0..nr {
+                        let (md, sigma) = (&mut m[block.owner[r]], block.sign[r]);
+                        for q in 0..n {
+                            let yq = sigma * yv[(q, r)];
+                            for p in 0..n {
+                                md[(p, q)] += yq * yv[(p, r)];
+                            }
+                        }
+                    }
+                    m
+                })
+                .collect();
             for &(b, alpha, v) in &block.terms {
                 for l in 0..n {
                     for k in 0..=l {
                         let i = b * nsym + packed(k, l);
                         // −tr(S α Vᵀ B_kl V) = −α Σ (V S Vᵀ)_qp.
                         g[i] -= alpha * unit_entries(k, l).map(|(p, q)| c[v][v][(q, p)]).sum::<f64>();
-                        // tr(S α Vᵀ B_kl V S D_d) = α Σ_r σ_r Σ_(p,q) Y_qr Y_pr.
-                        for r in 0..nr {
-                            let var = block.dense[block.owner[r]].0;
-                            let e = alpha * block.sign[r] * unit_entries(k, l).map(|(p, q)| y[v][(q, r)] * y[v][(p, r)]).sum::<f64>();
+                        for (m, &(var, _)) in cross[v].iter().zip(&block.dense) {
+                            let e = alpha * unit_entries(k, l).map(|(p, q)| m[(q, p)]).sum::<f64>();
                             h[(i, var)] += e;
                             h[(var, i)] += e;
                         }
