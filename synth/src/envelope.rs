@@ -605,10 +605,7 @@ mod tests {
         // of columns in [A E]) on a random mode schedule.
         let mut rng = Lcg(5);
         for n in [7, 8] {
-            let mut random = |rows: usize, cols: usize, scale: f64| {
-                let v: Vec<f64> = (0..rows * cols).map(|_| scale * (rng.next_f64() - 0.5)).collect();
-                Mat::from_fn(rows, cols, |i, j| v[i * cols + j])
-            };
+            let mut random = |rows: usize, cols: usize, scale: f64| rng.matrix(rows, cols).scale(scale);
             let closed: Vec<Mat> = (0..3)
                 .map(|_| {
                     let a = random(n, n, 1.0);

@@ -664,12 +664,7 @@ mod tests {
         let chain = Mat::from_rows(&[&[0.6, 0.4, 0.0], &[0.0, 0.7, 0.3], &[0.5, 0.0, 0.5]]);
         let identity = Balance::identity(5);
         for case in 0..4 {
-            let raw: Vec<Mat> = (0..3)
-                .map(|_| {
-                    let v: Vec<f64> = (0..25).map(|_| rng.next_f64() - 0.5).collect();
-                    Mat::from_fn(5, 5, |i, j| v[5 * i + j])
-                })
-                .collect();
+            let raw: Vec<Mat> = (0..3).map(|_| rng.matrix(5, 5)).collect();
             let r = spectral::mss_radius(&raw, &chain);
             let scaled = |target: f64| -> Vec<Mat> { raw.iter().map(|a| a.scale((target / r).sqrt())).collect() };
             let stable = lyapunov_equation_decrease(&scaled(0.99), &chain, &identity);

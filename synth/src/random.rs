@@ -15,6 +15,12 @@ impl Lcg {
         self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
+
+    /// A `rows × cols` matrix of entries in [−1, 1), row by row.
+    pub fn matrix(&mut self, rows: usize, cols: usize) -> Mat {
+        let v: Vec<f64> = (0..rows * cols).map(|_| self.next_f64()).collect();
+        Mat::from_fn(rows, cols, |i, j| v[i * cols + j])
+    }
 }
 
 /// `(systems, chain)` with `modes` modes of `n` states.

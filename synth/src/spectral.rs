@@ -300,12 +300,7 @@ mod tests {
         let mut rng = crate::random::Lcg(11);
         let chain = Mat::from_rows(&[&[0.6, 0.4, 0.0], &[0.0, 0.7, 0.3], &[0.5, 0.0, 0.5]]);
         for case in 0..4 {
-            let raw: Vec<Mat> = (0..3)
-                .map(|_| {
-                    let v: Vec<f64> = (0..16).map(|_| rng.next_f64() - 0.5).collect();
-                    Mat::from_fn(4, 4, |i, j| v[4 * i + j])
-                })
-                .collect();
+            let raw: Vec<Mat> = (0..3).map(|_| rng.matrix(4, 4)).collect();
             let c = (0.9 / mss_radius(&raw, &chain)).sqrt();
             let closed: Vec<Mat> = raw.iter().map(|a| a.scale(c)).collect();
             let direct = coupled_lyapunov_solution(&closed, &chain).expect("solvable");
