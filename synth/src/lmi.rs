@@ -672,6 +672,11 @@ mod tests {
             let unstable = lyapunov_equation_decrease(&scaled(1.01), &chain, &identity);
             assert!(!(unstable > 0.0), "case {case}: radius 1.01, decrease {unstable:e}");
         }
+        // Its size, in closed form: one mode A = diag(a₁, a₂) solves to
+        // P = diag(1/(1 − a_i²)); scaled to P̃ ⪯ I the decrease is
+        // 1 − max a_i² in both entries, below λ_min(P̃).
+        let decrease = lyapunov_equation_decrease(&[Mat::diag(&[0.6, -0.3])], &Mat::identity(1), &Balance::identity(2));
+        assert!((decrease - 0.64).abs() < 1e-12, "{decrease}");
     }
 
     #[test]
