@@ -400,7 +400,8 @@ mod tests {
     /// from (eqs. 1, 2 and 4 as physics, `physical`'s doc), checked on random
     /// states and disturbances: `B_h φ̈_h = K_h (φ̇_eq − φ̇_h) + τ̇_i`,
     /// `(1 + B_a/B_h) τ̇_i = K_a (φ̇_r − φ̇_h) + B_a φ̈_r − (B_a K_h/B_h)(φ̇_eq − φ̇_h)`,
-    /// `J_r φ̈_r = τ_r − τ_i − B_r φ̇_r`.
+    /// `J_r φ̈_r = τ_r − τ_i − B_r φ̇_r`, and the spring's
+    /// `τ̈_r = K_s (φ̈_w − φ̈_r)` with `J_w φ̈_w = N_r B_w u − τ_r`.
     #[test]
     fn the_physical_rows_are_the_balances_of_human_cuff_and_link() {
         let p = table_one(175.0, 2.0);
@@ -412,14 +413,19 @@ mod tests {
         };
         for _ in 0..50 {
             let x: Vec<f64> = (0..NC).map(|_| 3.0 * r()).collect();
-            let w = 2.0 * r();
-            let dx: Vec<f64> = (0..NC).map(|i| (0..NC).map(|j| c.f[(i, j)] * x[j]).sum::<f64>() + c.g[(i, 0)] * w).collect();
+            let (w, u) = (2.0 * r(), 50.0 * r());
+            let dx: Vec<f64> =
+                (0..NC).map(|i| (0..NC).map(|j| c.f[(i, j)] * x[j]).sum::<f64>() + c.g[(i, 0)] * w + c.b[(i, 0)] * u).collect();
             let (dtau_i, ddphi_r, ddphi_h) = (dx[2], dx[3], dx[5]);
             let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * (1.0 + a.abs().max(b.abs()));
             assert!(close(p.b_h * ddphi_h, p.k_h * (w - x[5]) + dtau_i), "human balance");
             let cuff = p.k_a * (x[3] - x[5]) + p.b_a * ddphi_r - p.b_a * p.k_h / p.b_h * (w - x[5]);
             assert!(close((1.0 + p.b_a / p.b_h) * dtau_i, cuff), "cuff balance");
             assert!(close(p.j_r * ddphi_r, x[1] - x[2] - p.b_r * x[3]), "link balance");
+            // The spring between wheel and link, τ̈_r = K_s (φ̈_w − φ̈_r) (eq. 6),
+            // the wheel driven by the paper's drive: J_w φ̈_w = N_r B_w u − τ_r.
+            let ddphi_w = (p.n_r * p.b_w * u - x[1]) / p.j_w;
+            assert!(close(dx[0], p.k_s * (ddphi_w - ddphi_r)), "spring balance");
             assert!(close(dx[4], x[3]) && close(dx[6], x[5]) && close(dx[1], x[0]), "positions integrate velocities");
         }
     }
