@@ -371,7 +371,6 @@ type Lanes = [f64; OUTPUTS];
 /// One tick's `g_y`: the row `row` (its first `n` entries) and the lags
 /// `lags` run back along `schedule`, latest first, until the response is
 /// below [`TRUNCATION`] of its start; `next` is scratch of the same size.
-#[inline(always)]
 fn backward_sum(
     row: &mut Vec<Lanes>,
     next: &mut Vec<Lanes>,

@@ -152,6 +152,13 @@ pub fn second_moment_operator(closed: &[Mat], p: &Mat) -> Mat {
 /// Largest operator size handled by a dense eigen-decomposition.
 const DENSE_MSS_LIMIT: usize = 1600;
 
+/// Entry `(i, j)`'s coordinate in the basis `{E_ij + E_ji}_{i≤j}` of one
+/// mode's symmetric matrices, packed column by column.
+fn index(i: usize, j: usize) -> usize {
+    let (r, c) = (i.min(j), i.max(j));
+    c * (c + 1) / 2 + r
+}
+
 /// The second-moment operator restricted to symmetric matrices, in the
 /// basis `{E_ij + E_ji}_{i≤j}` of each mode: `T(X)_b = Σ_a p_ab A_a X_a A_aᵀ`.
 /// It maps the PSD cone into itself, so its spectral radius is attained on
@@ -161,7 +168,6 @@ pub fn symmetric_second_moment_operator(closed: &[Mat], p: &Mat) -> Mat {
     let modes = closed.len();
     let n = closed[0].rows();
     let ns = n * (n + 1) / 2;
-    let index = |i: usize, j: usize| if i <= j { j * (j + 1) / 2 + i } else { i * (i + 1) / 2 + j };
     let mut op = Mat::zeros(modes * ns, modes * ns);
     for a in 0..modes {
         let aa = &closed[a];
@@ -213,18 +219,16 @@ pub fn coupled_lyapunov_solution(closed: &[Mat], p: &Mat) -> Option<Vec<Mat>> {
     let t = symmetric_second_moment_operator(closed, p);
     let size = t.rows();
     let system = faer::Mat::<f64>::from_fn(size, size, |i, j| if i == j { 1.0 } else { 0.0 } - t[(i, j)]);
-    let diagonal = |k: usize| (0..n).any(|i| i * (i + 1) / 2 + i == k);
-    let mut y = faer::Mat::<f64>::from_fn(size, 1, |i, _| if diagonal(i % ns) { 1.0 } else { 0.0 });
+    let mut y = faer::Mat::<f64>::zeros(size, 1);
+    for k in (0..closed.len()).flat_map(|a| (0..n).map(move |i| a * ns + index(i, i))) {
+        y[(k, 0)] = 1.0;
+    }
     let lu = system.partial_piv_lu();
     faer::linalg::solvers::SolveCore::solve_transpose_in_place_with_conj(&lu, faer::Conj::No, y.as_mut());
     let solution: Vec<Mat> = (0..closed.len())
         .map(|a| {
-            Mat::from_fn(n, n, |i, j| {
-                let (r, c) = (i.min(j), i.max(j));
-                let k = c * (c + 1) / 2 + r;
-                // c = G⁻¹ y: an off-diagonal coordinate is half of y's.
-                y[(a * ns + k, 0)] / if r == c { 1.0 } else { 2.0 }
-            })
+            // c = G⁻¹ y: an off-diagonal coordinate is half of y's.
+            Mat::from_fn(n, n, |i, j| y[(a * ns + index(i, j), 0)] / if i == j { 1.0 } else { 2.0 })
         })
         .collect();
     solution.iter().all(Mat::is_finite).then_some(solution)
