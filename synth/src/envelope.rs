@@ -351,6 +351,7 @@ fn deviation_gains(closed: &[Mat], e: &[Mat], outs: &[Outputs], r: &Run, p: f64)
     // The loop states' part of the row, then (in `next`) `r E_a`'s two columns.
     let mut row: Vec<Lanes> = vec![[0.0; OUTPUTS]; n + 2];
     let mut next: Vec<Lanes> = vec![[0.0; OUTPUTS]; n + 2];
+    let arch = pulp::Arch::new();
     (0..r.outputs.len())
         .map(|i| {
             let t = r.last + i;
@@ -360,64 +361,86 @@ fn deviation_gains(closed: &[Mat], e: &[Mat], outs: &[Outputs], r: &Run, p: f64)
             }
             // (s₁, s₂) per input, over the outputs: Δw_j = s₂ enters through D.
             let lags: [[Lanes; 2]; 2] = std::array::from_fn(|j| [[0.0; OUTPUTS], std::array::from_fn(|y| out.d[(y, j)])]);
-            backward_sum(&mut row, &mut next, lags, &modes, &r.modes[..t], r.input_peaks, p)
+            arch.dispatch(BackwardSum {
+                row: &mut row,
+                next: &mut next,
+                lags,
+                modes: &modes,
+                schedule: &r.modes[..t],
+                peaks: r.input_peaks,
+                p,
+            })
         })
         .collect()
+}
+
+/// One tick's `g_y`: the row `row` (its first `n` entries) and the lags
+/// `lags` run back along `schedule`, latest first, until the response is
+/// below [`TRUNCATION`] of its start; `next` is scratch of the same size.
+///
+/// Run through [`pulp::Arch::dispatch`], so that the sum is compiled once
+/// more with the widest vector instructions the processor has (AVX2 on most
+/// x86-64), chosen at run time. Each lane's products and sums are the same
+/// operations in the same order, unfused (Rust never contracts a multiply
+/// and an add), so every width gives the same bits.
+struct BackwardSum<'a> {
+    row: &'a mut Vec<Lanes>,
+    next: &'a mut Vec<Lanes>,
+    lags: [[Lanes; 2]; 2],
+    modes: &'a [Vec<f64>],
+    schedule: &'a [usize],
+    peaks: [f64; 2],
+    p: f64,
 }
 
 /// The outputs' lanes: one value per linear output.
 type Lanes = [f64; OUTPUTS];
 
-/// One tick's `g_y`: the row `row` (its first `n` entries) and the lags
-/// `lags` run back along `schedule`, latest first, until the response is
-/// below [`TRUNCATION`] of its start; `next` is scratch of the same size.
-fn backward_sum(
-    row: &mut Vec<Lanes>,
-    next: &mut Vec<Lanes>,
-    mut lags: [[Lanes; 2]; 2],
-    modes: &[Vec<f64>],
-    schedule: &[usize],
-    peaks: [f64; 2],
-    p: f64,
-) -> Lanes {
-    let n = row.len() - 2;
-    // Maxima lane by lane, then across the lanes: the same maximum, without
-    // a chain through every entry.
-    let largest_of = |values: &mut dyn Iterator<Item = &Lanes>| {
-        let lanes = values.fold([0.0f64; OUTPUTS], |m, v| std::array::from_fn(|y| m[y].max(v[y].abs())));
-        lanes.into_iter().fold(0.0f64, f64::max)
-    };
-    let start = largest_of(&mut row[..n].iter().chain(lags.iter().flatten()));
-    let mut g = [0.0; OUTPUTS];
-    for &a in schedule.iter().rev() {
-        for (y, gy) in g.iter_mut().enumerate() {
-            *gy += (lags[0][0][y] * (1.0 - p)).abs() * peaks[0] + (lags[1][0][y] * (1.0 - p)).abs() * peaks[1];
-        }
-        // [A_a E_a]'s columns (stored transposed) two at a time:
-        // independent sums in flight, each over the states in order.
-        let columns = &modes[a];
-        let mut chunks = next.chunks_exact_mut(2);
-        for (out, c) in (&mut chunks).zip(columns.chunks_exact(2 * n)) {
-            out.copy_from_slice(&products::<2>(&row[..n], c));
-        }
-        for (out, c) in chunks.into_remainder().iter_mut().zip(columns.chunks_exact(2 * n).remainder().chunks_exact(n)) {
-            *out = products::<1>(&row[..n], c)[0];
-        }
-        let re = [next[n], next[n + 1]];
-        for (lag, rej) in lags.iter_mut().zip(&re) {
-            for y in 0..OUTPUTS {
-                let (s1, s2) = (lag[0][y], lag[1][y]);
-                lag[0][y] = (1.0 - p) * s2 + p * s1;
-                lag[1][y] = rej[y] + p * s2;
+impl pulp::WithSimd for BackwardSum<'_> {
+    type Output = Lanes;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) -> Lanes {
+        let BackwardSum { row, next, mut lags, modes, schedule, peaks, p } = self;
+        let n = row.len() - 2;
+        // Maxima lane by lane, then across the lanes: the same maximum, without
+        // a chain through every entry.
+        let largest_of = |values: &mut dyn Iterator<Item = &Lanes>| {
+            let lanes = values.fold([0.0f64; OUTPUTS], |m, v| std::array::from_fn(|y| m[y].max(v[y].abs())));
+            lanes.into_iter().fold(0.0f64, f64::max)
+        };
+        let start = largest_of(&mut row[..n].iter().chain(lags.iter().flatten()));
+        let mut g = [0.0; OUTPUTS];
+        for &a in schedule.iter().rev() {
+            for (y, gy) in g.iter_mut().enumerate() {
+                *gy += (lags[0][0][y] * (1.0 - p)).abs() * peaks[0] + (lags[1][0][y] * (1.0 - p)).abs() * peaks[1];
+            }
+            // [A_a E_a]'s columns (stored transposed) two at a time:
+            // independent sums in flight, each over the states in order.
+            let columns = &modes[a];
+            let mut chunks = next.chunks_exact_mut(2);
+            for (out, c) in (&mut chunks).zip(columns.chunks_exact(2 * n)) {
+                out.copy_from_slice(&products::<2>(&row[..n], c));
+            }
+            for (out, c) in chunks.into_remainder().iter_mut().zip(columns.chunks_exact(2 * n).remainder().chunks_exact(n)) {
+                *out = products::<1>(&row[..n], c)[0];
+            }
+            let re = [next[n], next[n + 1]];
+            for (lag, rej) in lags.iter_mut().zip(&re) {
+                for y in 0..OUTPUTS {
+                    let (s1, s2) = (lag[0][y], lag[1][y]);
+                    lag[0][y] = (1.0 - p) * s2 + p * s1;
+                    lag[1][y] = rej[y] + p * s2;
+                }
+            }
+            let largest = largest_of(&mut next[..n].iter().chain(lags.iter().flatten()));
+            std::mem::swap(row, next);
+            if largest < TRUNCATION * start {
+                break;
             }
         }
-        let largest = largest_of(&mut next[..n].iter().chain(lags.iter().flatten()));
-        std::mem::swap(row, next);
-        if largest < TRUNCATION * start {
-            break;
-        }
+        g
     }
-    g
 }
 
 /// `row · [c_1 … c_K]` over the outputs: `K` columns of length `n` one
