@@ -590,9 +590,24 @@ fn check_vertices(syn: &Synthesis, k: &[Mat], cert: &lmi::Certificate, scale: &l
     Ok(Some(check))
 }
 
-/// A scoped thread's result; its panic goes on in the caller's thread.
-fn joined<T>(handle: std::thread::ScopedJoinHandle<'_, T>) -> T {
-    handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+/// The first proof: the closed loops' second-moment spectral radii, with
+/// the f64 gains and with the shipped f32 gains, below 1.
+fn mean_square_stable((radius, radius_f32): (f64, f64)) -> Result<(), DesignError> {
+    if !(radius < 1.0) {
+        return Err(DesignError::Proof {
+            proof: "mean-square stability",
+            mode: None,
+            detail: format!("second-moment spectral radius {radius:.6} ≥ 1"),
+        });
+    }
+    if !(radius_f32 < 1.0) {
+        return Err(DesignError::Proof {
+            proof: "mean-square stability (f32 gains)",
+            mode: None,
+            detail: format!("second-moment spectral radius {radius_f32:.6} ≥ 1 with the gains rounded to f32"),
+        });
+    }
+    Ok(())
 }
 
 /// Compile and prove a subject. Returns a design only if every proof passed.
@@ -698,27 +713,6 @@ fn compile_with(subject: &Subject, t0: Instant, feasibility: &mut PendingFeasibi
 
     let closed = syn.closed_loops(&solution.k);
     let closed_f32 = syn.closed_loops(&k_red_f32);
-    // The proofs run on two threads (the build's wall time is mostly the
-    // robust SDP); each failure is reported in the order of the proofs below,
-    // whichever thread finishes first, so the outcome is the same as in turn.
-    let (mss_radius, mss_radius_f32) = std::thread::scope(|scope| {
-        let f32_radius = scope.spawn(|| spectral::mss_radius(&closed_f32, &syn.chain));
-        (spectral::mss_radius(&closed, &syn.chain), joined(f32_radius))
-    });
-    if !(mss_radius < 1.0) {
-        return Err(DesignError::Proof {
-            proof: "mean-square stability",
-            mode: None,
-            detail: format!("second-moment spectral radius {mss_radius:.6} ≥ 1"),
-        });
-    }
-    if !(mss_radius_f32 < 1.0) {
-        return Err(DesignError::Proof {
-            proof: "mean-square stability (f32 gains)",
-            mode: None,
-            detail: format!("second-moment spectral radius {mss_radius_f32:.6} ≥ 1 with the gains rounded to f32"),
-        });
-    }
     // The shipped f32 gains: the f64 certificates are checked against them
     // directly; only if one no longer holds is a new certificate solved for.
     let unc_f32 = syn.closed_uncertainty(&k_red_f32);
@@ -726,44 +720,57 @@ fn compile_with(subject: &Subject, t0: Instant, feasibility: &mut PendingFeasibi
         let (m, _) = lmi::verify(cert, &closed_f32, &syn.chain, unc, &scale);
         (m > 0.0).then(|| lmi::Certificate { margin: m, ..cert.clone() })
     };
-    let (robust_side, nominal_side, limits, carried) = std::thread::scope(|scope| {
-        // The robust certificate, then (if there is one) its f32 check, the
-        // vertices and the certified scale.
-        let robust_side = scope.spawn(|| {
-            robust_proof(&syn, &solution.k, &scale, "robust S-procedure LMI").map(|robust| {
-                let rest = (|| {
-                    let robust_f32 = match recheck(&robust, unc_f32.as_deref()) {
-                        Some(c) => c,
-                        None => robust_proof(&syn, &k_red_f32, &scale, "robust S-procedure LMI (f32 gains)")?,
-                    };
-                    let vertices = check_vertices(&syn, &k_red_f32, &robust_f32, &scale)?;
-                    let gamma = match &unc_f32 {
-                        Some(u) => lmi::certified_scale(&robust_f32, &closed_f32, &syn.chain, u, &scale),
-                        None => f64::INFINITY,
-                    };
-                    Ok::<_, DesignError>((robust_f32, vertices, gamma))
-                })();
-                (robust, rest)
-            })
-        });
-        // Mean-square stable (above), so a coupled Lyapunov certificate exists:
-        // not finding one can only be the solver's failure.
-        let nominal_side = lmi::certify(&closed, &syn.chain, None, &scale)
-            .map_err(|e| proof_error("coupled Lyapunov LMI", &syn.mode_names(), e))
-            .map(|nominal| {
+    // The proofs are tasks on all cores (rayon's work stealing balances
+    // them). The longest chain, the robust SDP then its f32 check, the
+    // vertices and the certified scale, starts at once, beside the spectral
+    // radii; the rest waits for those radii (the carried proof's fixed point
+    // may take a million steps to give up on a loop that is not stable). A
+    // failure is still reported in the order of the proofs below, whichever
+    // task ends first, so the outcome is the one of running them in turn.
+    let robust_chain = || {
+        robust_proof(&syn, &solution.k, &scale, "robust S-procedure LMI").map(|robust| {
+            let rest = (|| {
+                let robust_f32 = match recheck(&robust, unc_f32.as_deref()) {
+                    Some(c) => c,
+                    None => robust_proof(&syn, &k_red_f32, &scale, "robust S-procedure LMI (f32 gains)")?,
+                };
+                let vertices = check_vertices(&syn, &k_red_f32, &robust_f32, &scale)?;
+                let gamma = match &unc_f32 {
+                    Some(u) => lmi::certified_scale(&robust_f32, &closed_f32, &syn.chain, u, &scale),
+                    None => f64::INFINITY,
+                };
+                Ok::<_, DesignError>((robust_f32, vertices, gamma))
+            })();
+            (robust, rest)
+        })
+    };
+    // Run only once mean-square stable, so a coupled Lyapunov certificate
+    // exists: not finding one can only be the solver's failure.
+    let nominal_chain = || {
+        lmi::certify(&closed, &syn.chain, None, &scale).map_err(|e| proof_error("coupled Lyapunov LMI", &syn.mode_names(), e)).map(
+            |nominal| {
                 let nominal_f32 = match recheck(&nominal, None) {
                     Some(c) => Ok(c),
                     None => lmi::certify(&closed_f32, &syn.chain, None, &scale)
                         .map_err(|e| proof_error("coupled Lyapunov LMI (f32 gains)", &syn.mode_names(), e)),
                 };
                 (nominal, nominal_f32)
-            });
-        let limits = crate::envelope::nominal(&syn, &closed_f32, &k_red_f32);
+            },
+        )
+    };
+    let carried_proof = || {
         let f: Vec<Mat> = syn.systems.iter().map(|s| s.f.clone()).collect();
         let g: Vec<Mat> = syn.systems.iter().map(|s| s.b.clone()).collect();
-        let carried = crate::carried::make(&f, &g, &analysis.split.kept, scale.t(), &syn.chain, &k_f32);
-        (joined(robust_side), nominal_side, limits, carried)
+        crate::carried::make(&f, &g, &analysis.split.kept, scale.t(), &syn.chain, &k_f32)
+    };
+    let (robust_side, ((mss_radius, mss_radius_f32), rest)) = rayon::join(robust_chain, || {
+        let radii = rayon::join(|| spectral::mss_radius(&closed, &syn.chain), || spectral::mss_radius(&closed_f32, &syn.chain));
+        let rest = mean_square_stable(radii).map(|()| {
+            rayon::join(nominal_chain, || rayon::join(|| crate::envelope::nominal(&syn, &closed_f32, &k_red_f32), carried_proof))
+        });
+        (radii, rest)
     });
+    let (nominal_side, (limits, carried)) = rest?;
     // In the order of the proofs: nominal, robust, nominal on the f32 gains,
     // then robust on them and the vertices.
     let (nominal, nominal_f32) = nominal_side?;
