@@ -905,6 +905,28 @@ mod tests {
         }
     }
 
+    /// The first proof's verdicts: a radius of 1 or more, or none (NaN, as a
+    /// failed eigen-decomposition would give), refuses, and the f64 gains'
+    /// refusal comes before the f32 gains'.
+    #[test]
+    fn mean_square_stability_refuses_a_radius_of_one_or_none() {
+        let refused = |radii| match mean_square_stable(radii) {
+            Err(DesignError::Proof { proof, .. }) => Some(proof),
+            Err(e) => panic!("{e}"),
+            Ok(()) => None,
+        };
+        assert_eq!(refused((0.999, 0.999)), None);
+        for (radii, proof) in [
+            ((1.0, 0.5), "mean-square stability"),
+            ((f64::NAN, 0.5), "mean-square stability"),
+            ((1.2, 1.3), "mean-square stability"),
+            ((0.5, 1.0), "mean-square stability (f32 gains)"),
+            ((0.5, f64::NAN), "mean-square stability (f32 gains)"),
+        ] {
+            assert_eq!(refused(radii), Some(proof), "{radii:?}");
+        }
+    }
+
     #[test]
     fn the_mu_search_passes_over_gains_that_ask_more_than_the_drive() {
         let table = [
