@@ -28,6 +28,7 @@
 
 use crate::dense::Mat;
 use crate::lmi::ClosedLoopUncertainty;
+use crate::sdp::svec_index;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
 use faer::linalg::solvers::DenseSolveCore;
@@ -103,10 +104,6 @@ const CENTRED: f64 = 1e-2;
 /// `k = l`), packed at `l(l+1)/2 + k`; `B_kl`'s unit entries.
 fn unit_entries(k: usize, l: usize) -> impl Iterator<Item = (usize, usize)> {
     [(k, l), (l, k)].into_iter().take(if k == l { 1 } else { 2 })
-}
-
-fn packed(k: usize, l: usize) -> usize {
-    l * (l + 1) / 2 + k
 }
 
 /// One barrier term `−log det F`, `F = Σ_terms α Vᵀ P_b V + Σ_dense x_v D_v`.
@@ -217,7 +214,7 @@ impl Problem {
     }
 
     fn p_of(&self, x: &[f64], b: usize) -> FMat {
-        FMat::from_fn(self.n, self.n, |i, j| x[b * self.nsym + packed(i.min(j), i.max(j))])
+        FMat::from_fn(self.n, self.n, |i, j| x[b * self.nsym + svec_index(i, j)])
     }
 
     /// `F` of a block at `x`.
@@ -296,7 +293,7 @@ impl Problem {
             for &(b, alpha, v) in &block.terms {
                 for l in 0..n {
                     for k in 0..=l {
-                        let i = b * nsym + packed(k, l);
+                        let i = b * nsym + svec_index(k, l);
                         // −tr(S α Vᵀ B_kl V) = −α Σ (V S Vᵀ)_qp.
                         g[i] -= alpha * unit_entries(k, l).map(|(p, q)| c[v][v][(q, p)]).sum::<f64>();
                         for (m, &(var, _)) in cross[v].iter().zip(&block.dense) {
@@ -396,8 +393,8 @@ pub fn maximise_strictness(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoop
     let mut trace_row = vec![0.0; pr.len];
     for b in 0..pr.modes {
         for k in 0..pr.n {
-            x[b * pr.nsym + packed(k, k)] = 1.0;
-            trace_row[b * pr.nsym + packed(k, k)] = 1.0;
+            x[b * pr.nsym + svec_index(k, k)] = 1.0;
+            trace_row[b * pr.nsym + svec_index(k, k)] = 1.0;
         }
     }
     for i in pr.taus() {
@@ -567,7 +564,7 @@ mod tests {
         let mut x = vec![0.0; pr.len];
         for b in 0..2 {
             for (k, l, v) in [(0, 0, 1.1), (1, 1, 0.9), (2, 2, 1.0), (0, 1, 0.05), (1, 2, -0.04), (0, 2, 0.02)] {
-                x[b * pr.nsym + packed(k, l)] = v + 0.01 * b as f64;
+                x[b * pr.nsym + svec_index(k, l)] = v + 0.01 * b as f64;
             }
         }
         for i in pr.taus() {

@@ -7,7 +7,10 @@ use crate::dense::Mat;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
-/// Upper-triangle, column-major packing with √2 on off-diagonals (clarabel's PSD triangle).
+/// Entry `(i, j)`'s place in the upper triangle packed column by column,
+/// `j(j+1)/2 + i` for `i ≤ j` (clarabel's PSD triangle, whose off-diagonal
+/// entries [`svec`] scales by √2; also the barrier's and the second-moment
+/// operator's basis of symmetric matrices).
 pub fn svec_index(i: usize, j: usize) -> usize {
     let (i, j) = if i <= j { (i, j) } else { (j, i) };
     j * (j + 1) / 2 + i

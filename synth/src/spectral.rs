@@ -5,6 +5,7 @@
 //! artifact with more precision than the check needs (see [`crate::dense`]).
 
 use crate::dense::Mat;
+use crate::sdp::svec_index;
 use faer::c64;
 
 /// A complex eigenvalue as (re, im).
@@ -152,13 +153,6 @@ pub fn second_moment_operator(closed: &[Mat], p: &Mat) -> Mat {
 /// Largest operator size handled by a dense eigen-decomposition.
 const DENSE_MSS_LIMIT: usize = 1600;
 
-/// Entry `(i, j)`'s coordinate in the basis `{E_ij + E_ji}_{i≤j}` of one
-/// mode's symmetric matrices, packed column by column.
-fn index(i: usize, j: usize) -> usize {
-    let (r, c) = (i.min(j), i.max(j));
-    c * (c + 1) / 2 + r
-}
-
 /// The second-moment operator restricted to symmetric matrices, in the
 /// basis `{E_ij + E_ji}_{i≤j}` of each mode: `T(X)_b = Σ_a p_ab A_a X_a A_aᵀ`.
 /// It maps the PSD cone into itself, so its spectral radius is attained on
@@ -175,7 +169,7 @@ pub fn symmetric_second_moment_operator(closed: &[Mat], p: &Mat) -> Mat {
             for i in 0..=j {
                 // A (E_ij + E_ji) Aᵀ = a_i a_jᵀ + a_j a_iᵀ (a_k = column k of A),
                 // or a_i a_iᵀ for the diagonal basis element E_ii.
-                let col = index(i, j);
+                let col = svec_index(i, j);
                 for r in 0..n {
                     for c in 0..=r {
                         let mut v = aa[(r, i)] * aa[(c, j)];
@@ -190,7 +184,7 @@ pub fn symmetric_second_moment_operator(closed: &[Mat], p: &Mat) -> Mat {
                         for b in 0..modes {
                             let pab = p[(a, b)];
                             if pab != 0.0 {
-                                op[(b * ns + index(r, c), a * ns + col)] += pab * v;
+                                op[(b * ns + svec_index(r, c), a * ns + col)] += pab * v;
                             }
                         }
                     }
@@ -220,7 +214,7 @@ pub fn coupled_lyapunov_solution(closed: &[Mat], p: &Mat) -> Option<Vec<Mat>> {
     let size = t.rows();
     let system = faer::Mat::<f64>::from_fn(size, size, |i, j| if i == j { 1.0 } else { 0.0 } - t[(i, j)]);
     let mut y = faer::Mat::<f64>::zeros(size, 1);
-    for k in (0..closed.len()).flat_map(|a| (0..n).map(move |i| a * ns + index(i, i))) {
+    for k in (0..closed.len()).flat_map(|a| (0..n).map(move |i| a * ns + svec_index(i, i))) {
         y[(k, 0)] = 1.0;
     }
     let lu = system.partial_piv_lu();
@@ -228,7 +222,7 @@ pub fn coupled_lyapunov_solution(closed: &[Mat], p: &Mat) -> Option<Vec<Mat>> {
     let solution: Vec<Mat> = (0..closed.len())
         .map(|a| {
             // c = G⁻¹ y: an off-diagonal coordinate is half of y's.
-            Mat::from_fn(n, n, |i, j| y[(a * ns + index(i, j), 0)] / if i == j { 1.0 } else { 2.0 })
+            Mat::from_fn(n, n, |i, j| y[(a * ns + svec_index(i, j), 0)] / if i == j { 1.0 } else { 2.0 })
         })
         .collect();
     solution.iter().all(Mat::is_finite).then_some(solution)
