@@ -51,7 +51,12 @@ pub struct MuOutcome {
 #[derive(Debug, Clone)]
 pub struct Analysis {
     pub phys: Vec<Physical>,
+    /// Each mode's model at the centre of the uncertainty: what the proofs,
+    /// the limit check and the carried model are about.
     pub discrete: Vec<model::Discrete>,
+    /// Each mode's model at the regulator's design point
+    /// ([`Physical::at_design_point`]); `discrete` without a modelled delay.
+    pub regulated: Vec<model::Discrete>,
     pub split: Split,
     pub modes: Vec<ModeReport>,
     pub uncertainty: Vec<ModeUncertainty>,
@@ -224,6 +229,7 @@ pub fn analyse(s: &Subject) -> Result<Analysis, DesignError> {
     let variant = s.model.variant;
     let ts = s.model.ts_s;
     let discrete: Vec<model::Discrete> = phys.iter().map(|p| model::discrete(p, variant, ts)).collect();
+    let regulated: Vec<model::Discrete> = phys.iter().map(|p| model::discrete(&p.at_design_point(s), variant, ts)).collect();
     let f_modes: Vec<Mat> = discrete.iter().map(|d| d.f.clone()).collect();
     let b_modes: Vec<Mat> = discrete.iter().map(|d| d.b.clone()).collect();
     let q = state_weight(s, discrete[0].f.rows());
@@ -262,7 +268,7 @@ pub fn analyse(s: &Subject) -> Result<Analysis, DesignError> {
             (u, Vec::new())
         }
     };
-    Ok(Analysis { phys, discrete, split, modes, uncertainty, ranges })
+    Ok(Analysis { phys, discrete, regulated, split, modes, uncertainty, ranges })
 }
 
 /// The state weight on `n` states: the file's Q on the plant's 8, and the
@@ -311,7 +317,10 @@ fn reduced_q(s: &Subject, split: &Split) -> Result<Mat, DesignError> {
 pub struct Synthesis<'a> {
     pub subject: &'a Subject,
     pub analysis: &'a Analysis,
+    /// The reduced models the proofs are about (`Analysis::discrete`).
     pub systems: Vec<ModeSystem>,
+    /// The reduced models the recursion designs on (`Analysis::regulated`).
+    pub regulated: Vec<ModeSystem>,
     pub chain: Mat,
     pub q: Mat,
     pub r: Mat,
@@ -321,17 +330,19 @@ impl<'a> Synthesis<'a> {
     pub fn new(subject: &'a Subject, analysis: &'a Analysis) -> Result<Self, DesignError> {
         let q = reduced_q(subject, &analysis.split)?;
         let robust = subject.robust.method == Method::Rlqr;
-        let systems = analysis
-            .discrete
-            .iter()
-            .enumerate()
-            .map(|(a, d)| {
-                let (f, b) = analysis.split.reduce(&d.f, &d.b);
-                let uncertainty = if robust { analysis.uncertainty.get(a).cloned() } else { None };
-                ModeSystem { f, b, uncertainty }
-            })
-            .collect();
-        Ok(Self { subject, analysis, systems, chain: mat_of(&subject.chain_matrix()), q, r: Mat::diag(&[subject.weights.r]) })
+        let reduce = |models: &[model::Discrete]| -> Vec<ModeSystem> {
+            models
+                .iter()
+                .enumerate()
+                .map(|(a, d)| {
+                    let (f, b) = analysis.split.reduce(&d.f, &d.b);
+                    let uncertainty = if robust { analysis.uncertainty.get(a).cloned() } else { None };
+                    ModeSystem { f, b, uncertainty }
+                })
+                .collect()
+        };
+        let (systems, regulated) = (reduce(&analysis.discrete), reduce(&analysis.regulated));
+        Ok(Self { subject, analysis, systems, regulated, chain: mat_of(&subject.chain_matrix()), q, r: Mat::diag(&[subject.weights.r]) })
     }
 
     pub fn mode_names(&self) -> Vec<String> {
@@ -342,7 +353,7 @@ impl<'a> Synthesis<'a> {
     pub fn regulate(&self, mu: Mu) -> Result<rlqr::Solution, DesignError> {
         let rec = &self.subject.recursion;
         let problem = rlqr::Problem {
-            modes: &self.systems,
+            modes: &self.regulated,
             chain: &self.chain,
             q: &self.q,
             r: &self.r,

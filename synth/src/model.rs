@@ -5,8 +5,9 @@
 //! `e⁺ = e + T_s (τ_r^d − τ_r)` (eq. 19) to give the paper's 8 states, and,
 //! when the design models the command delay d, the d + 1 commands in
 //! flight `u_{k−1}, …, u_{k−d−1}` (newest first; the runtime keeps the
-//! same), the plant receiving `(1 − f) u_{k−d} + f u_{k−d−1}` (f = ½
-//! nominally, 0 and 1 at the delay's two ends).
+//! same), the plant receiving `(1 − f) u_{k−d} + f u_{k−d−1}` (f = ½ at
+//! the centre of the uncertainty and the proofs, 0 and 1 at the delay's two
+//! ends, `model.delay_design_fraction` where the regulator is designed).
 
 use crate::dense::Mat;
 use crate::params::Subject;
@@ -138,9 +139,21 @@ impl Physical {
                         tau_v: 1.0 / (2.0 * std::f64::consts::PI * s.actuator.velocity_loop_bandwidth_hz as f64),
                     },
                 },
+                // The centre of the covered range [d, d + 1]: the uncertainty's
+                // ±100 % on the fraction then spans exactly its two ends.
                 delay: s.model.delay_in_design.then_some(Delay { ticks: s.actuator.command_delay_ticks as usize, fraction: 0.5 }),
             })
             .collect()
+    }
+
+    /// The same mode with the command delay at the regulator's design point
+    /// (`model.delay_design_fraction`); unchanged without a modelled delay.
+    pub fn at_design_point(&self, s: &Subject) -> Physical {
+        let mut p = *self;
+        if let (Some(d), Some(fraction)) = (p.delay.as_mut(), s.model.delay_design_fraction) {
+            d.fraction = fraction;
+        }
+        p
     }
 
     /// The discrete state count of this model.

@@ -80,10 +80,17 @@ pub struct ModelSection {
     /// `actuator.velocity_loop_bandwidth_hz`).
     pub drive: DesignDrive,
     /// Model the command delay (`actuator.command_delay_ticks`, d): the
-    /// state carries the d + 1 past commands, the design model applies the
-    /// command after d + ½ ticks, and the uncertainty and the proofs cover
-    /// every delay between d and d + 1 (and switching between them).
+    /// state carries the d + 1 past commands, and the uncertainty and the
+    /// proofs cover every delay between d and d + 1 (and switching between
+    /// them), centred on d + ½ ticks.
     pub delay_in_design: bool,
+    /// Where in that range the regulator is designed, with
+    /// `delay_in_design = true` (required then, refused otherwise): the
+    /// design model applies the command after d + `delay_design_fraction`
+    /// ticks, 0 designing for d, ½ for the middle, 1 for d + 1. The proofs
+    /// cover the whole range whatever it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay_design_fraction: Option<f64>,
 }
 
 /// The drive of the design model.
@@ -527,6 +534,24 @@ impl Subject {
             !self.model.delay_in_design || matches!(rb.uncertainty, Uncertainty::Ranges(_)),
             "needs robust.uncertainty.kind = \"ranges\": the delay's two ends are checked as vertices of the ranges",
         );
+        match (self.model.delay_in_design, self.model.delay_design_fraction) {
+            (true, None) => v.rule(
+                "model.delay_design_fraction",
+                false,
+                "is required with model.delay_in_design = true: where in the delay range [d, d + 1] the regulator is designed (0 … 1; 0.5 the middle)",
+            ),
+            (true, Some(x)) => {
+                v.finite("model.delay_design_fraction", x);
+                v.rule("model.delay_design_fraction", (0.0..=1.0).contains(&x), "must be in [0, 1]: 0 designs for d ticks of delay, 1 for d + 1");
+                v.rule(
+                    "model.delay_design_fraction",
+                    x == 0.5 || rb.method == Method::Lqr,
+                    "must be 0.5 with robust.method = \"rlqr\": the R-LQR designs against the uncertainty itself, which is centred on the middle of the range",
+                );
+            }
+            (false, Some(_)) => v.rule("model.delay_design_fraction", false, "needs model.delay_in_design = true (without a modelled delay there is no range to design in)"),
+            (false, None) => {}
+        }
         match &rb.uncertainty {
             Uncertainty::None => {}
             Uncertainty::Ranges(r) => {

@@ -204,3 +204,47 @@ fn mu_infinite_with_one_uncertainty_row_forces_eq_16() {
         assert!((k - &expected).max_abs() < 1e-9 * expected.max_abs());
     }
 }
+
+/// The shipped physical subject's gains are the coupled Riccati gains of
+/// its model with the command arriving at the design point
+/// (`model.delay_design_fraction`, near d + 1 ticks), not of the model the
+/// proofs are centred on (d + ½): the oracle's models are built here from
+/// the undelayed plant and the delay's definition.
+#[test]
+fn the_physical_subject_is_regulated_at_its_delay_design_point() {
+    use exo_synth::model::{self, Delay, Physical};
+    let subject =
+        exo_synth::params::Subject::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper-physical.toml")))
+            .unwrap();
+    let design = exo_synth::design::compile(&subject).unwrap();
+    let analysis = exo_synth::design::analyse(&subject).unwrap();
+    let syn = exo_synth::design::Synthesis::new(&subject, &analysis).unwrap();
+    let ticks = subject.actuator.command_delay_ticks as usize;
+    let oracle_at = |fraction: f64| {
+        let (f, b): (Vec<Mat>, Vec<Mat>) = analysis
+            .phys
+            .iter()
+            .map(|p| {
+                let plant = model::discrete(&Physical { delay: None, ..*p }, subject.model.variant, subject.model.ts_s);
+                let delayed = model::with_delay(&plant, Delay { ticks, fraction });
+                analysis.split.reduce(&delayed.f, &delayed.b)
+            })
+            .unzip();
+        coupled_riccati(&f, &b, &syn.chain, &syn.q, &syn.r)
+    };
+    // The proofs stay about the centre of the covered range [d, d + 1]:
+    // the uncertainty's ±100 % on the fraction then spans exactly its ends.
+    for (p, d) in analysis.phys.iter().zip(&analysis.discrete) {
+        let plant = model::discrete(&Physical { delay: None, ..*p }, subject.model.variant, subject.model.ts_s);
+        let centre = model::with_delay(&plant, Delay { ticks, fraction: 0.5 });
+        assert!((&d.f - &centre.f).max_abs() < 1e-12, "the proofs' model is not the centre's");
+    }
+    let fraction = subject.model.delay_design_fraction.unwrap();
+    assert!(fraction > 0.5, "the test needs a design point away from the centre ({fraction})");
+    let (at_design, at_centre) = (oracle_at(fraction), oracle_at(0.5));
+    for a in 0..at_design.len() {
+        let k = &design.solution.k[a];
+        assert!(rel_err(k, &at_design[a]) < 1e-6, "mode {a}: {:e}", rel_err(k, &at_design[a]));
+        assert!(rel_err(k, &at_centre[a]) > 1e-3, "mode {a}: the gains are the centre's ({:e})", rel_err(k, &at_centre[a]));
+    }
+}

@@ -162,3 +162,31 @@ fn a_chain_that_rules_out_a_switch_the_detector_makes_is_refused() {
     assert_eq!(e.key, "chain");
     assert!(e.rule.contains("gait cycle"), "{e}");
 }
+
+#[test]
+fn the_delay_design_point_is_required_with_a_modelled_delay_and_refused_without() {
+    const PHYSICAL: &str = include_str!("../../gains/paper-physical.toml");
+    let physical = |from: &str, to: &str| {
+        assert!(PHYSICAL.contains(from), "{from}");
+        PHYSICAL.replace(from, to)
+    };
+    assert_eq!(parse(PHYSICAL).unwrap().model.delay_design_fraction, Some(0.85));
+    let point = "delay_design_fraction = 0.85\n";
+    for (text, rule) in [
+        (physical(point, ""), "is required with model.delay_in_design = true"),
+        (physical(point, "delay_design_fraction = 1.5\n"), "must be in [0, 1]"),
+        (physical(point, "delay_design_fraction = -0.1\n"), "must be in [0, 1]"),
+        (physical(point, "delay_design_fraction = nan\n"), "must be a finite number"),
+        (physical("method = \"lqr\"", "method = \"rlqr\""), "must be 0.5 with robust.method = \"rlqr\""),
+        (physical("delay_in_design = true", "delay_in_design = false"), "needs model.delay_in_design = true"),
+    ] {
+        let e = error_of(&text);
+        assert_eq!(e.key, "model.delay_design_fraction", "{e}");
+        assert!(e.rule.contains(rule), "{e}");
+    }
+    // The middle of the range is the R-LQR's own design point.
+    let rlqr_middle = physical("method = \"lqr\"", "method = \"rlqr\"").replace(point, "delay_design_fraction = 0.5\n");
+    if let Err(e) = parse(&rlqr_middle) {
+        assert_ne!(e.key, "model.delay_design_fraction", "{e}");
+    }
+}

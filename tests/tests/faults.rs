@@ -45,8 +45,12 @@ fn every_injected_fault_reaches_the_safe_state_in_time_for_its_reason_and_no_com
                 r.fault,
                 r.rms_ratio_worst
             );
-            // The fault did act (a twin compared with itself would give 1).
-            assert!(r.rms_ratio_median.is_finite() && r.rms_ratio_worst > 1.0, "{}: no effect ({:.3})", r.fault, r.rms_ratio_worst);
+            // The fault did act: a twin compared with itself gives exactly 1
+            // (the same seed, motion and noise). It may act for the better:
+            // with the gains designed for the longer delay (#12), five
+            // missed deadlines cost nothing (0.999× on the worst subject).
+            let acted = |x: f64| x.is_finite() && (x - 1.0).abs() > 1e-9;
+            assert!(acted(r.rms_ratio_worst) || acted(r.rms_ratio_median), "{}: no effect ({:.3})", r.fault, r.rms_ratio_worst);
             continue;
         }
         assert_eq!(r.detected, r.runs, "{}: a fault went undetected", r.fault);
