@@ -228,8 +228,9 @@ pub fn analyse(s: &Subject) -> Result<Analysis, DesignError> {
     let phys = Physical::of_subject(s);
     let variant = s.model.variant;
     let ts = s.model.ts_s;
-    let discrete: Vec<model::Discrete> = phys.iter().map(|p| model::discrete(p, variant, ts)).collect();
-    let regulated: Vec<model::Discrete> = phys.iter().map(|p| model::discrete(&p.at_design_point(s), variant, ts)).collect();
+    let plants: Vec<model::Discrete> = phys.iter().map(|p| model::plant(p, variant, ts)).collect();
+    let discrete: Vec<model::Discrete> = phys.iter().zip(&plants).map(|(p, d)| model::delayed(d, p.delay)).collect();
+    let regulated: Vec<model::Discrete> = phys.iter().zip(&plants).map(|(p, d)| model::delayed(d, p.at_design_point(s).delay)).collect();
     let f_modes: Vec<Mat> = discrete.iter().map(|d| d.f.clone()).collect();
     let b_modes: Vec<Mat> = discrete.iter().map(|d| d.b.clone()).collect();
     let q = state_weight(s, discrete[0].f.rows());

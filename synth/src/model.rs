@@ -342,6 +342,12 @@ pub fn augment(phi: &Mat, gamma_b: &Mat, gamma_g: &Mat, ts: f64) -> Discrete {
 /// `τ_r^d` in the integral row is replaced by the law evaluated at the
 /// sample, so the regulator and every proof cover the whole cascade.
 pub fn discrete(p: &Physical, variant: Variant, ts: f64) -> Discrete {
+    delayed(&plant(p, variant, ts), p.delay)
+}
+
+/// The plant's 8 states of one mode (exact ZOH, with the outer law when
+/// the design folds it in), before any command delay.
+pub fn plant(p: &Physical, variant: Variant, ts: f64) -> Discrete {
     let c = continuous(p, variant);
     let (phi, gb, gg) = zoh(&c, ts);
     let mut d = augment(&phi, &gb, &gg, ts);
@@ -352,9 +358,14 @@ pub fn discrete(p: &Physical, variant: Variant, ts: f64) -> Discrete {
         }
         d.g[(7, 0)] += ts * lw;
     }
-    match p.delay {
-        Some(delay) => with_delay(&d, delay),
-        None => d,
+    d
+}
+
+/// `plant` with the commands in flight of `delay`; unchanged without one.
+pub fn delayed(plant: &Discrete, delay: Option<Delay>) -> Discrete {
+    match delay {
+        Some(delay) => with_delay(plant, delay),
+        None => plant.clone(),
     }
 }
 
