@@ -114,6 +114,16 @@ pub fn proof_report(d: &Design, verbose: bool) -> String {
         "regulator: {:?}, μ = {}, α = {}, {} iterations, block-system condition ≤ {:.1e}",
         d.method, d.mu, s.robust.alpha, d.solution.iterations, d.solution.condition_estimate
     );
+    if let (Some(delay), Some(at)) = (d.analysis.phys[0].delay, d.analysis.phys[0].at_design_point(s).delay) {
+        let _ = writeln!(
+            w,
+            "  designed for a command delay of {:.2} ticks (model.delay_design_fraction); the proofs cover {} … {} ticks, centred on {:.1}",
+            delay.ticks as f64 + at.fraction,
+            delay.ticks,
+            delay.ticks + 1,
+            delay.ticks as f64 + delay.fraction
+        );
+    }
     if let Some(floor) = d.solution.floor {
         let _ = writeln!(
             w,
