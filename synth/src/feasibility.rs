@@ -110,15 +110,14 @@ fn stride(s: &Subject) -> Vec<[f64; 7]> {
     let r = &s.robot;
     let period = s.gait_demand.stride_s as f64;
     let dt = period / POINTS as f64;
-    let knee_at = |k: usize| s.gait_demand.speed_class.knee().at(k as f64 / POINTS as f64, period);
-    let tau_r: Vec<f64> = (0..POINTS).map(|k| gait_at(s, k as f64 / POINTS as f64).1).collect();
-    let at = |k: isize| tau_r[k.rem_euclid(POINTS as isize) as usize];
+    let gait: Vec<([f64; 3], f64)> = (0..POINTS).map(|k| gait_at(s, k as f64 / POINTS as f64)).collect();
+    let at = |k: isize| gait[k.rem_euclid(POINTS as isize) as usize].1;
     (0..POINTS)
         .map(|k| {
             let i = k as isize;
             let dtau = (at(i + 1) - at(i - 1)) / (2.0 * dt);
             let ddtau = (at(i + 1) - 2.0 * at(i) + at(i - 1)) / (dt * dt);
-            let [_, dphi, ddphi] = knee_at(k);
+            let [_, dphi, ddphi] = gait[k].0;
             let omega_w = dphi + dtau / r.k_s;
             let alpha_w = ddphi + ddtau / r.k_s;
             let tau = at(i);

@@ -62,9 +62,20 @@ impl Curve {
     }
 
     /// Angle, rate and acceleration at time `t` into a stride of `period` s,
-    /// `x = t / period` [rad, rad/s, rad/s²].
+    /// `x = t / period` [rad, rad/s, rad/s²]: the same operations as
+    /// [`Curve::angle`], [`Curve::rate`] and [`Curve::accel`], so the same
+    /// bits, with each harmonic's cosine and sine computed once for the
+    /// three (the builds evaluate the declared gait some 10⁴ times).
     pub fn at(&self, x: f64, period: f64) -> [f64; 3] {
-        [self.angle(x), self.rate(x) / period, self.accel(x) / (period * period)]
+        let (mut angle, mut rate, mut accel) = (self.mean_deg, 0.0, 0.0);
+        for (h, (a, b)) in self.harmonics_deg.iter().enumerate() {
+            let w = TAU * (h + 1) as f64;
+            let (c, s) = (libm::cos(w * x), libm::sin(w * x));
+            angle += a * c + b * s;
+            rate += w * (-a * s + b * c);
+            accel -= w * w * (a * c + b * s);
+        }
+        [angle.to_radians(), rate.to_radians() / period, accel.to_radians() / (period * period)]
     }
 }
 
@@ -450,9 +461,15 @@ mod tests {
                 }
                 // Periodic: one cycle later, the same.
                 assert!((curve.angle(0.2) - curve.angle(1.2)).abs() < 1e-9);
-                let [a, r, acc] = curve.at(0.3, 1.4);
-                assert!((a - curve.angle(0.3)).abs() < 1e-12 && (r - curve.rate(0.3) / 1.4).abs() < 1e-12);
-                assert!((acc - curve.accel(0.3) / (1.4 * 1.4)).abs() < 1e-12);
+                // `at` shares the harmonics' cosines and sines: the same bits
+                // as the three curves on their own.
+                for x in [0.0, 0.3, 0.77, 1.3] {
+                    let [a, r, acc] = curve.at(x, 1.4);
+                    assert_eq!(
+                        [a, r, acc].map(f64::to_bits),
+                        [curve.angle(x), curve.rate(x) / 1.4, curve.accel(x) / (1.4 * 1.4)].map(f64::to_bits)
+                    );
+                }
             }
         }
     }
