@@ -558,7 +558,9 @@ mod tests {
                 assert_eq!(diff[(i, j)] != 0.0, expected_diff, "entry ({i},{j})");
             }
         }
+        // As printed (the paper's Appendix): F31 = 1/B_h, F32 = 1/J_r, F44 = −1/J_r.
         assert!((a.f[(2, 0)] - 1.0 / 1.2).abs() < 1e-15);
+        assert!((a.f[(2, 1)] - 1.0 / 0.885).abs() < 1e-15);
         assert!((a.f[(3, 3)] + 1.0 / 0.885).abs() < 1e-15);
     }
 
