@@ -36,8 +36,10 @@ fn every_injected_fault_reaches_the_safe_state_in_time_for_its_reason_and_no_com
             // Timing (#12): a delay burst of 1–3 ticks, missed deadlines,
             // ±2 ms jitter are ridden through, not stopped on, and cost at
             // most 1.5× the healthy twin's τ_i RMS. These 4 seeds are
-            // in-sample; over 20 (`exo-lab simulate --faults --subjects 20`)
-            // the jitter's worst is 1.67×, the bar missed there (#12's note).
+            // in-sample (they also ruled out model.delay_design_fraction 0.9
+            // and 1); over 20 (`exo-lab simulate --faults --subjects 20
+            // --seconds 30`) the jitter's worst is 2.2×, the bar missed there,
+            // on a subject whose healthy twin has 0.33 Nm (#12's note).
             assert_eq!(r.detected, 0, "{}: the loop stopped on a timing fault ({:?})", r.fault, r.reasons);
             assert!(
                 r.rms_ratio_worst <= exo_lab::simulate::TOLERATED_RMS_RATIO,
@@ -48,7 +50,8 @@ fn every_injected_fault_reaches_the_safe_state_in_time_for_its_reason_and_no_com
             // The fault did act: a twin compared with itself gives exactly 1
             // (the same seed, motion and noise). It may act for the better:
             // with the gains designed for the longer delay (#12), five
-            // missed deadlines cost nothing (0.999× on the worst subject).
+            // missed deadlines cost nothing (0.999× on the worst of the four
+            // subjects at model.delay_design_fraction = 1; 1.00× at 0.85).
             let acted = |x: f64| x.is_finite() && (x - 1.0).abs() > 1e-9;
             assert!(acted(r.rms_ratio_worst) || acted(r.rms_ratio_median), "{}: no effect ({:.3})", r.fault, r.rms_ratio_worst);
             continue;
