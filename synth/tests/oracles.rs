@@ -220,13 +220,13 @@ fn the_physical_subject_is_regulated_at_its_delay_design_point() {
     let analysis = exo_synth::design::analyse(&subject).unwrap();
     let syn = exo_synth::design::Synthesis::new(&subject, &analysis).unwrap();
     let ticks = subject.actuator.command_delay_ticks as usize;
+    let plants: Vec<model::Discrete> =
+        analysis.phys.iter().map(|p| model::discrete(&Physical { delay: None, ..*p }, subject.model.variant, subject.model.ts_s)).collect();
     let oracle_at = |fraction: f64| {
-        let (f, b): (Vec<Mat>, Vec<Mat>) = analysis
-            .phys
+        let (f, b): (Vec<Mat>, Vec<Mat>) = plants
             .iter()
-            .map(|p| {
-                let plant = model::discrete(&Physical { delay: None, ..*p }, subject.model.variant, subject.model.ts_s);
-                let delayed = model::with_delay(&plant, Delay { ticks, fraction });
+            .map(|plant| {
+                let delayed = model::with_delay(plant, Delay { ticks, fraction });
                 analysis.split.reduce(&delayed.f, &delayed.b)
             })
             .unzip();
@@ -234,9 +234,8 @@ fn the_physical_subject_is_regulated_at_its_delay_design_point() {
     };
     // The proofs stay about the centre of the covered range [d, d + 1]:
     // the uncertainty's ±100 % on the fraction then spans exactly its ends.
-    for (p, d) in analysis.phys.iter().zip(&analysis.discrete) {
-        let plant = model::discrete(&Physical { delay: None, ..*p }, subject.model.variant, subject.model.ts_s);
-        let centre = model::with_delay(&plant, Delay { ticks, fraction: 0.5 });
+    for (plant, d) in plants.iter().zip(&analysis.discrete) {
+        let centre = model::with_delay(plant, Delay { ticks, fraction: 0.5 });
         assert!((&d.f - &centre.f).max_abs() < 1e-12, "the proofs' model is not the centre's");
     }
     let fraction = subject.model.delay_design_fraction.unwrap();
