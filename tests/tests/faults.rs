@@ -155,6 +155,8 @@ fn with_every_limit_at_its_loosest_no_fault_runs_unchecked() {
     l.max_ft_offset_nm = 5.0;
     l.max_ft_link_rms_nm = 6.0;
     l.max_tick_interval_s = 0.1;
+    l.max_tau_i_transient_nm = 40.0;
+    l.max_tau_i_transient_s = 0.5;
     gains.can.heartbeat_timeout_ms = 100;
     gains.gait.stuck_timeout_s = 10.0;
     let loosest = exo_runtime::CheckedGains::new(gains).expect("the loosest limits are allowed");
@@ -167,6 +169,8 @@ fn with_every_limit_at_its_loosest_no_fault_runs_unchecked() {
         |g: &mut exo_runtime::Gains| g.limits.max_ft_link_rms_nm = 6.5,
         |g: &mut exo_runtime::Gains| g.limits.stale_after_s = 0.11,
         |g: &mut exo_runtime::Gains| g.limits.max_tick_interval_s = 0.11,
+        |g: &mut exo_runtime::Gains| g.limits.max_tau_i_transient_nm = 40.5,
+        |g: &mut exo_runtime::Gains| g.limits.max_tau_i_transient_s = 0.55,
         |g: &mut exo_runtime::Gains| g.can.heartbeat_timeout_ms = 110,
     ] {
         let mut g = (*loosest).clone();

@@ -44,7 +44,10 @@
 //! same with the estimator's `accelerometer_range_m_s2 = 156.9`,
 //! `gyroscope_range_rad_s = 34.9`, `max_gravity_residual_rad = 0.1`,
 //! `max_untrusted_s = 0.25`, `knee_drift_window_s = 2`, `max_knee_drift_rad
-//! = 0.05` inserted after `settle_s`): a new setting of the subject file is
+//! = 0.05` inserted after `settle_s`; for format 12, the same with
+//! `limits.max_tau_i_transient_nm = 25` and `max_tau_i_transient_s = 0`
+//! inserted after `max_tick_interval_s`, the τ_i limit exactly as it was):
+//! a new setting of the subject file is
 //! not a change of the runtime's arithmetic, and must not rewrite the golden
 //! run.
 

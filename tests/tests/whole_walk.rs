@@ -3,7 +3,7 @@
 //! subjects 1–4 (in-sample: the learnt terms' fade thresholds were checked
 //! on subjects 1–20). What these tests hold is the part of the whole-walk
 //! bars that the runtime meets; `docs/results.md` has the full table over
-//! 20 subjects and the bars it does not meet (trips).
+//! 20 subjects and the bars it does not meet.
 
 use exo_lab::scenarios::{measure, scenario_setup, RunMeasures};
 use exo_runtime::core::control::ControllerKind;
@@ -18,11 +18,15 @@ fn artifact() -> exo_runtime::CheckedGains {
 
 /// The scenario on subjects 1–4 with `kind`; only the declared class walked.
 fn scenario(name: ScenarioName, kind: ControllerKind) -> Vec<RunMeasures> {
+    scenario_on(name, kind, 1..=4)
+}
+
+fn scenario_on(name: ScenarioName, kind: ControllerKind, seeds: std::ops::RangeInclusive<u64>) -> Vec<RunMeasures> {
     let g = artifact();
     let mut followable = [false; 5];
     followable[g.gait_demand.speed_class as usize] = true;
     let base = Setup::new(Experiment::Gait, 1.0, 1);
-    (1..=4)
+    seeds
         .map(|seed| {
             let setup = Setup { seed, ..scenario_setup(&base, name, followable) };
             let r = run(&g, &g, &setup, Actuation::Runtime(kind));
@@ -75,5 +79,23 @@ fn free_movements_with_the_walking_artifact_are_not_stopped() {
     assert_no_stop(&runs, "free");
     for r in &runs {
         assert!(r.free_tau_i_rms.is_finite() && r.free_tau_i_rms < 2.0, "free τ_i RMS {}", r.free_tau_i_rms);
+    }
+}
+
+/// A stumble: the swing knee arrested for 150 ms brakes the link through the
+/// cuff, 22–25 Nm for every controller. Subjects 8 and 10 stopped on the
+/// 25 Nm interaction limit while it held at every tick; the transient
+/// allowance (`limits.max_tau_i_transient_*`) rides it through, and the
+/// peak stays within the quasi-static 40 Nm.
+#[test]
+fn a_trip_is_ridden_through_without_a_stop_and_within_the_transient_limit() {
+    for seed in [8, 10] {
+        let runs = scenario_on(ScenarioName::Trip, ControllerKind::Markovian, seed..=seed);
+        assert_no_stop(&runs, &format!("trip, seed {seed}"));
+        for r in &runs {
+            assert!(r.transitions >= 5, "{} trips", r.transitions);
+            assert!(r.transition_peak_tau_i > 20.0, "a trip this hard reaches beyond 20 Nm: {} Nm", r.transition_peak_tau_i);
+            assert!(r.transition_peak_tau_i <= 40.0, "trip peak {} Nm", r.transition_peak_tau_i);
+        }
     }
 }

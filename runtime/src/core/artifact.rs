@@ -27,7 +27,7 @@ use core::fmt;
 /// The eight bytes every artifact starts with.
 pub const MAGIC: [u8; 8] = *b"EXOGAINS";
 /// Bumped when an older runtime could misread the body.
-pub const FORMAT_MAJOR: u16 = 11;
+pub const FORMAT_MAJOR: u16 = 12;
 /// Bumped for compatible additions.
 pub const FORMAT_MINOR: u16 = 0;
 /// Bytes before the body.

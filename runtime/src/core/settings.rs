@@ -407,7 +407,9 @@ pub struct Limits {
     pub max_motor_velocity_rad_s: f32,
     /// Largest change of the motor command per second [rad/s²].
     pub max_motor_slew_rad_s2: f32,
-    /// Largest interaction torque before a safe stop [Nm].
+    /// Largest interaction torque the wearer may feel for longer than
+    /// `max_tau_i_transient_s` [Nm] (ISO/TS 15066's quasi-static contact);
+    /// a leg is not armed above it.
     pub max_tau_i_nm: f32,
     /// Largest SEA torque before a safe stop [Nm].
     pub max_tau_r_nm: f32,
@@ -442,6 +444,14 @@ pub struct Limits {
     /// holds the last setpoint meanwhile, so a longer stall of the loop is a
     /// stop of its own.
     pub max_tick_interval_s: f32,
+    /// Largest interaction torque of a transient: above it a running leg
+    /// stops at once [Nm] (ISO/TS 15066's transient contact). A stumble's
+    /// arrested knee brakes the link's inertia through the cuff, which a
+    /// stop would not lessen: the drive is then already at its limit.
+    pub max_tau_i_transient_nm: f32,
+    /// Longest a transient above `max_tau_i_nm` may last before a running
+    /// leg stops [s]; 0 makes `max_tau_i_nm` a limit at every tick.
+    pub max_tau_i_transient_s: f32,
 }
 
 /// How old a sample may get: beyond 0.1 s the knee moves 0.35 rad at the
@@ -520,7 +530,17 @@ impl Limits {
             "limits.max_tick_interval_s",
             self.max_tick_interval_s >= 2.0 * ts_s,
             "must be at least two control periods (a missed deadline is ridden through)",
-        )
+        )?;
+        // ISO allows a transient twice the quasi-static force; this file
+        // keeps even a transient within the quasi-static bound.
+        MAX_TAU_I_NM.check("limits.max_tau_i_transient_nm", self.max_tau_i_transient_nm as f64)?;
+        require(
+            "limits.max_tau_i_transient_nm",
+            self.max_tau_i_transient_nm >= self.max_tau_i_nm,
+            "must be at least limits.max_tau_i_nm (a transient may exceed the sustained limit, never the other way)",
+        )?;
+        bound!(0.0, 0.5, "s", "ISO/TS 15066 counts a contact of up to 0.5 s as transient; longer, the quasi-static limit holds")
+            .check("limits.max_tau_i_transient_s", self.max_tau_i_transient_s as f64)
     }
 }
 

@@ -109,7 +109,9 @@ pub enum Reason {
     InvalidSample(Source),
     /// A measured value is NaN or infinite.
     NonFinite,
-    /// |τ_i| above `limits.max_tau_i_nm`.
+    /// |τ_i| above `limits.max_tau_i_transient_nm`, or above
+    /// `limits.max_tau_i_nm` for longer than `limits.max_tau_i_transient_s`
+    /// (at once while not armed).
     InteractionTorque,
     /// |τ_r| above `limits.max_tau_r_nm`.
     RobotTorque,
@@ -281,7 +283,9 @@ impl fmt::Display for Reason {
                 write!(f, "the {s} sent a value that is not a number, or the same value limits.max_identical_samples times (frozen)")
             }
             Reason::NonFinite => f.write_str("a measured value is not a number"),
-            Reason::InteractionTorque => f.write_str("the interaction torque exceeds limits.max_tau_i_nm"),
+            Reason::InteractionTorque => f.write_str(
+                "the interaction torque exceeds limits.max_tau_i_transient_nm, or limits.max_tau_i_nm for longer than limits.max_tau_i_transient_s",
+            ),
             Reason::RobotTorque => f.write_str("the SEA torque exceeds limits.max_tau_r_nm"),
             Reason::Misalignment => f.write_str("the misalignment |φ_r − φ_h| exceeds limits.max_misalignment_rad"),
             Reason::MotorVelocity => f.write_str(
@@ -394,6 +398,8 @@ pub struct Supervisor {
     state: State,
     latched: Option<Reason>,
     armed_at_us: u64,
+    /// Since when |τ_i| has been above `limits.max_tau_i_nm` [µs].
+    tau_i_above_since_us: Option<u64>,
 }
 
 impl Default for Supervisor {
@@ -420,7 +426,9 @@ pub fn check(limits: &Limits, stale_us: u64, inputs: &Inputs) -> Option<Reason> 
     if values.iter().any(|v| !v.is_finite()) {
         return Some(Reason::NonFinite);
     }
-    if m.tau_i.abs() > limits.max_tau_i_nm {
+    // Above the transient limit at once; above the sustained one only when
+    // it lasts (the supervisor times it: see `Supervisor::sustained_tau_i`).
+    if m.tau_i.abs() > limits.max_tau_i_transient_nm {
         return Some(Reason::InteractionTorque);
     }
     if m.tau_r.abs() > limits.max_tau_r_nm {
@@ -458,7 +466,7 @@ pub fn check(limits: &Limits, stale_us: u64, inputs: &Inputs) -> Option<Reason> 
 
 impl Supervisor {
     pub const fn new() -> Self {
-        Self { state: State::Init, latched: None, armed_at_us: 0 }
+        Self { state: State::Init, latched: None, armed_at_us: 0, tau_i_above_since_us: None }
     }
 
     pub fn state(&self) -> State {
@@ -471,6 +479,10 @@ impl Supervisor {
     pub fn step(&mut self, limits: &Limits, stale_us: u64, inputs: &Inputs, control: impl FnOnce() -> f32) -> Decision {
         let mut violation = check(limits, stale_us, inputs);
         let armed = matches!(self.state, State::Arming | State::Running);
+        let sustained_tau_i = self.sustained_tau_i(limits, inputs, armed);
+        if violation.is_none() && sustained_tau_i {
+            violation = Some(Reason::InteractionTorque);
+        }
         if armed && inputs.tick_overrun {
             violation = Some(Reason::TickOverrun);
         }
@@ -533,6 +545,21 @@ impl Supervisor {
         }
         let enable_drive = matches!(self.state, State::Arming | State::Running);
         Decision { state: self.state, command, enable_drive, violation, latched: self.latched }
+    }
+
+    /// Whether |τ_i| is above `limits.max_tau_i_nm` for too long: at once
+    /// for a leg not armed (nobody arms into a loaded cuff), after
+    /// `limits.max_tau_i_transient_s` for an armed one (a stumble's
+    /// transient is ridden through; ISO/TS 15066's quasi-static limit holds
+    /// for a longer contact).
+    fn sustained_tau_i(&mut self, limits: &Limits, inputs: &Inputs, armed: bool) -> bool {
+        if inputs.measured.tau_i.abs() <= limits.max_tau_i_nm {
+            self.tau_i_above_since_us = None;
+            return false;
+        }
+        let since = *self.tau_i_above_since_us.get_or_insert(inputs.now_us);
+        let allowed_us = libm::roundf(limits.max_tau_i_transient_s * 1e6) as u64;
+        !armed || allowed_us == 0 || inputs.now_us.saturating_sub(since) > allowed_us
     }
 
     fn latch(&mut self, state: State, reason: Reason) -> State {
@@ -764,6 +791,55 @@ mod tests {
             breach(&mut i.measured, &l);
             assert_stops(i, reason);
         }
+    }
+
+    /// `limits` with the physical subject's interaction limits: 25 Nm
+    /// sustained, 40 Nm transient, 0.1 s.
+    fn transient_limits() -> Limits {
+        Limits { max_tau_i_nm: 25.0, max_tau_i_transient_nm: 40.0, max_tau_i_transient_s: 0.1, ..limits().0 }
+    }
+
+    fn loaded(now_us: u64, tau_i: f32) -> Inputs {
+        let mut i = enabled(healthy(now_us));
+        i.measured.tau_i = tau_i;
+        i
+    }
+
+    #[test]
+    fn an_interaction_transient_is_ridden_through_for_its_allowed_time_and_no_longer() {
+        let (l, stale) = (transient_limits(), limits().1);
+        // 30 Nm for 0.1 s (21 ticks of 5 ms, the last 100 ms after the first):
+        // ridden through; the torque falls back, and a second transient
+        // counts its own time.
+        let mut s = running();
+        for k in 0..=20 {
+            let d = s.step(&l, stale, &loaded(20_000 + k * 5000, -30.0), || 5.0);
+            assert_eq!(d.state, State::Running, "tick {k} of a transient");
+        }
+        assert_eq!(s.step(&l, stale, &loaded(125_000, 1.0), || 5.0).state, State::Running);
+        for k in 0..=20 {
+            assert_eq!(s.step(&l, stale, &loaded(130_000 + k * 5000, 26.0), || 5.0).state, State::Running, "second transient, tick {k}");
+        }
+        // One tick more above 25 Nm is a sustained load: stopped.
+        let d = s.step(&l, stale, &loaded(235_000, 26.0), || 5.0);
+        assert_eq!((d.state, d.latched, d.command), (State::SafeStop, Some(Reason::InteractionTorque), 0.0));
+        // Above the transient limit: at once.
+        let mut s = running();
+        let d = s.step(&l, stale, &loaded(20_000, 40.5), || 5.0);
+        assert_eq!((d.state, d.latched), (State::SafeStop, Some(Reason::InteractionTorque)));
+        // Without an allowance the sustained limit holds at every tick.
+        let strict = Limits { max_tau_i_transient_s: 0.0, ..l };
+        let mut s = running();
+        assert_eq!(s.step(&strict, stale, &loaded(20_000, 25.5), || 5.0).state, State::SafeStop);
+    }
+
+    #[test]
+    fn a_loaded_cuff_keeps_a_disarmed_leg_from_arming_however_briefly() {
+        let (l, stale) = (transient_limits(), limits().1);
+        let mut s = Supervisor::new();
+        assert_eq!(s.step(&l, stale, &healthy(0), || 0.0).state, State::Ready);
+        let d = s.step(&l, stale, &arm(loaded(5000, 25.5)), || 0.0);
+        assert_eq!((d.state, d.latched, d.enable_drive), (State::Init, Some(Reason::InteractionTorque), false));
     }
 
     #[test]
