@@ -198,6 +198,17 @@ fn the_format_document_names_every_field_a_rule_checks() {
     assert!(missing.is_empty(), "schemas/artifact.md does not state the rules of {missing:?}");
 }
 
+/// The format document's title names the version the runtime reads (it
+/// said 11.0 for a while after the runtime moved to 12).
+#[test]
+fn the_format_document_states_the_current_version() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let doc = std::fs::read_to_string(format!("{root}/schemas/artifact.md")).unwrap();
+    let title = doc.lines().next().unwrap_or("");
+    let version = format!("version {}.{}", exo_runtime::core::artifact::FORMAT_MAJOR, exo_runtime::core::artifact::FORMAT_MINOR);
+    assert!(title.ends_with(&version), "schemas/artifact.md's title {title:?} does not end with {version:?}");
+}
+
 /// The fuzzers start from the current format: their seeds are the paper
 /// artifact and its body (refresh them after a format change).
 #[test]
