@@ -479,6 +479,7 @@ impl Supervisor {
     pub fn step(&mut self, limits: &Limits, stale_us: u64, inputs: &Inputs, control: impl FnOnce() -> f32) -> Decision {
         let mut violation = check(limits, stale_us, inputs);
         let armed = matches!(self.state, State::Arming | State::Running);
+        // Timed every tick, whatever else is violated (the timer must see each sample).
         let sustained_tau_i = self.sustained_tau_i(limits, inputs, armed);
         if violation.is_none() && sustained_tau_i {
             violation = Some(Reason::InteractionTorque);
