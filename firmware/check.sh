@@ -27,7 +27,14 @@ if ! command -v arm-none-eabi-size >/dev/null && ! command -v llvm-size >/dev/nu
 fi
 size=$(command -v arm-none-eabi-size || command -v llvm-size)
 nm=$(command -v arm-none-eabi-nm || command -v llvm-nm)
-$size target/$T/release/exo-firmware-stm32g4 | awk 'NR==2 {printf "stm32g4: flash=%d ram=%d (text %d, data %d, bss %d)\n", $1+$2, $2+$3, $1, $2, $3}'
+read -r text data bss _ < <($size target/$T/release/exo-firmware-stm32g4 | awk 'NR==2')
+echo "stm32g4: flash=$((text + data)) ram=$((data + bss)) (text $text, data $data, bss $bss)"
+# The image's budget: a bootloader, two firmware slots and two gains
+# partitions in the G474RE's 512 KB leave 128 KB per slot.
+if [ $((text + data)) -gt 131072 ]; then
+  echo "stm32g4: the image is $((text + data)) bytes, over its 131072-byte slot"
+  exit 1
+fi
 # defmt formats the log's numbers on the host: core's float formatting
 # (17 KB) in the image means some path formats an f32 on the target (f32's
 # clamp panics with both bounds formatted: runtime/src/bus/canopen.rs).

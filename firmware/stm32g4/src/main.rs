@@ -41,7 +41,7 @@
 #![no_main]
 
 use core::sync::atomic::{AtomicU32, AtomicU8, Ordering};
-use defmt::{error, info, warn, Display2Format};
+use defmt::{error, info, warn};
 use defmt_rtt as _;
 use embassy_executor::{Executor, InterruptExecutor};
 use embassy_stm32::can::{self, CanRx, CanTx, Properties};
@@ -145,11 +145,71 @@ enum Refusal {
     Artifact(ArtifactError),
 }
 
-impl core::fmt::Display for Refusal {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+/// The refusal in words, formatted by defmt on the host: `core::fmt`'s
+/// `Display` of the same errors would link about 3 KB of formatting
+/// machinery into an image whose budget is 128 KB. The words follow the
+/// runtime's `Display` of each error (exo-run prints those).
+impl defmt::Format for Refusal {
+    fn format(&self, f: defmt::Formatter<'_>) {
+        use defmt::write;
+        use exo_runtime::core::proof::ProofError;
         match self {
-            Self::Partition(e) => write!(f, "{e}"),
-            Self::Artifact(e) => write!(f, "{e}"),
+            Self::Partition(PartitionError::Empty) => {
+                write!(f, "the gains partition is empty (erased flash): flash an artifact with `exo-synth image`")
+            }
+            Self::Partition(PartitionError::BadLength { declared, partition }) => write!(
+                f,
+                "the gains partition's length prefix says {=u32} bytes, which is 0, too long, or past the partition's {=usize} bytes",
+                declared,
+                partition
+            ),
+            Self::Artifact(e) => match e {
+                ArtifactError::TooShort { len } => write!(f, "artifact too short: {=usize} bytes", len),
+                ArtifactError::TooLong { len } => write!(f, "artifact too long: {=usize} bytes", len),
+                ArtifactError::BadMagic => write!(f, "not a gain artifact (bad magic)"),
+                ArtifactError::UnsupportedVersion { major, minor } => {
+                    write!(f, "artifact format {=u16}.{=u16} is not supported by this firmware", major, minor)
+                }
+                ArtifactError::LengthMismatch { declared, actual } => write!(
+                    f,
+                    "artifact body length mismatch: header says {=usize} bytes, {=usize} present",
+                    declared,
+                    actual
+                ),
+                ArtifactError::BadChecksum { stored, computed } => {
+                    write!(f, "artifact checksum mismatch: stored {=u32:#010x}, computed {=u32:#010x}", stored, computed)
+                }
+                ArtifactError::BadSignature => {
+                    write!(f, "artifact signature does not verify: the bytes were changed after signing")
+                }
+                ArtifactError::Malformed => write!(f, "artifact body is malformed"),
+                ArtifactError::Invalid(v) => write!(f, "artifact refused: `{=str}`: {=str}", v.field, v.rule),
+                ArtifactError::Unproven(ProofError::Malformed) => {
+                    write!(f, "artifact refused: the carried design model and certificate are missing or malformed")
+                }
+                ArtifactError::Unproven(ProofError::Shape(why)) => {
+                    write!(f, "artifact refused: the carried design model does not fit the gains: {=str}", why)
+                }
+                ArtifactError::Unproven(ProofError::GainOutsideProof { mode, state }) => write!(
+                    f,
+                    "artifact refused: mode {=usize}: the gain on state {=usize} is not 0, but that state is outside the proof",
+                    mode,
+                    state
+                ),
+                ArtifactError::Unproven(ProofError::Fails { mode, inequality }) => write!(
+                    f,
+                    "artifact refused: mode {=usize}: the load-time proof fails ({=str}): the shipped gains are not proved mean-square stable on the carried model",
+                    mode,
+                    inequality
+                ),
+                ArtifactError::Unsigned => {
+                    write!(f, "artifact is not signed, and this controller runs only artifacts signed by a trusted key")
+                }
+                ArtifactError::UntrustedKey(k) => {
+                    write!(f, "artifact is signed by key {=[u8]:02x}..., which this controller does not trust", k[..8])
+                }
+                _ => write!(f, "artifact refused"),
+            },
         }
     }
 }
@@ -171,12 +231,14 @@ fn load() -> Result<&'static CheckedGains, Refusal> {
 /// A refused artifact: no bus is started, the reason is logged forever.
 fn refuse(why: Refusal) -> ! {
     loop {
-        error!("the artifact is refused, no drive will be enabled: {}", Display2Format(&why));
+        error!("the artifact is refused, no drive will be enabled: {}", why);
         cortex_m::asm::delay(2 * CORE_HZ);
     }
 }
 
 const CORE_HZ: u32 = 160_000_000;
+/// FDCAN's kernel clock: PLL Q (`clocks`).
+const FDCAN_HZ: embassy_stm32::time::Hertz = embassy_stm32::time::Hertz(40_000_000);
 
 /// 160 MHz from the NUCLEO's 24 MHz crystal (UM2505; the G474 runs to
 /// 170 MHz, DS12288) — 24 MHz / 6 × 80 = 320 MHz VCO, R / 2; FDCAN from PLL Q at 40 MHz,
@@ -204,7 +266,21 @@ fn clocks() -> Config {
 fn start_bus(mut bus: can::CanConfigurator<'static>, bitrate: u32) -> (CanTx<'static>, CanRx<'static>, Properties) {
     bus.set_config(bus.config().set_automatic_bus_off_recovery(false));
     bus.properties().set_standard_filter(can::filter::StandardFilterSlot::_0, can::filter::StandardFilter::accept_all_into_fifo0());
-    bus.set_bitrate(bitrate);
+    // The timing is computed here rather than by `set_bitrate`, whose
+    // `unwrap` would link core's `Debug` formatting of the error into the
+    // image; defmt reports it instead (every bitrate the artifact may name
+    // divides the 40 MHz FDCAN clock, so this refusal is for a wrong clock).
+    let timing = match can::util::calc_can_timings(FDCAN_HZ, bitrate) {
+        Ok(t) => t,
+        Err(e) => defmt::panic!("no FDCAN bit timing for {=u32} bit/s from 40 MHz: {}", bitrate, e),
+    };
+    let nominal = can::config::NominalBitTiming {
+        sync_jump_width: timing.sync_jump_width,
+        prescaler: timing.prescaler,
+        seg1: timing.seg1,
+        seg2: timing.seg2,
+    };
+    bus.set_config(bus.config().set_nominal_bit_timing(nominal));
     bus.start(can::OperatingMode::NormalOperationMode).split()
 }
 
