@@ -197,6 +197,56 @@ impl Reason {
 }
 
 impl Reason {
+    /// The reasons of no source.
+    const SOURCELESS: [Reason; 18] = [
+        Reason::NonFinite,
+        Reason::InteractionTorque,
+        Reason::RobotTorque,
+        Reason::Misalignment,
+        Reason::MotorVelocity,
+        Reason::JointVelocity,
+        Reason::GaitStuck,
+        Reason::ForceTorqueInconsistent,
+        Reason::Command,
+        Reason::DriveFault,
+        Reason::DriveNotEnabled,
+        Reason::EstimatorSettling,
+        Reason::OperatorStop,
+        Reason::OperatorLost,
+        Reason::TickOverrun,
+        Reason::ForceTorqueImplausible,
+        Reason::DriveStarting,
+        Reason::KneeDrift,
+    ];
+    /// How many reasons there are.
+    pub const COUNT: usize = 4 * Source::COUNT + Self::SOURCELESS.len();
+    /// Every reason: the four per-source classes for each source, then the others.
+    pub const ALL: [Reason; Reason::COUNT] = {
+        let mut all = [Reason::NonFinite; Reason::COUNT];
+        let mut i = 0;
+        while i < Source::COUNT {
+            let s = Source::ALL[i];
+            all[4 * i] = Reason::Stale(s);
+            all[4 * i + 1] = Reason::TimeFromTheFuture(s);
+            all[4 * i + 2] = Reason::InvalidSample(s);
+            all[4 * i + 3] = Reason::EstimatorUnhealthy(s);
+            i += 1;
+        }
+        let mut j = 0;
+        while j < Self::SOURCELESS.len() {
+            all[4 * Source::COUNT + j] = Self::SOURCELESS[j];
+            j += 1;
+        }
+        all
+    };
+
+    /// The reason a log names (`name`), if any: how a recorded run's stops are put back into words.
+    pub fn from_name(name: &str) -> Option<Reason> {
+        Self::ALL.into_iter().find(|r| r.name() == name)
+    }
+}
+
+impl Reason {
     /// The reason's name in logs and telemetry: stable and snake_case, the
     /// source after a slash (`stale/foot_imu`); [`fmt::Display`] has the words.
     pub fn name(self) -> &'static str {
@@ -940,6 +990,41 @@ mod reason_code_tests {
                 assert_eq!((r.code() & 0xF0, (r.code() & 0x0F) as usize), (class, i), "{r:?}");
             }
         }
+    }
+
+    #[test]
+    fn every_reason_is_listed_once_and_found_again_by_its_log_name() {
+        // The exhaustive match fails to compile when a reason is added; the
+        // count then says whether the list has it.
+        let counted = |r: Reason| match r {
+            Reason::Stale(_) | Reason::TimeFromTheFuture(_) | Reason::InvalidSample(_) | Reason::EstimatorUnhealthy(_) => 0,
+            Reason::NonFinite
+            | Reason::InteractionTorque
+            | Reason::RobotTorque
+            | Reason::Misalignment
+            | Reason::MotorVelocity
+            | Reason::JointVelocity
+            | Reason::GaitStuck
+            | Reason::ForceTorqueInconsistent
+            | Reason::Command
+            | Reason::DriveFault
+            | Reason::DriveNotEnabled
+            | Reason::EstimatorSettling
+            | Reason::OperatorStop
+            | Reason::OperatorLost
+            | Reason::TickOverrun
+            | Reason::ForceTorqueImplausible
+            | Reason::DriveStarting
+            | Reason::KneeDrift => 1,
+        };
+        assert_eq!(Reason::ALL.iter().map(|&r| counted(r)).sum::<usize>(), 18, "a reason without a source is missing from the list");
+        for (i, r) in Reason::ALL.iter().enumerate() {
+            assert!(Reason::ALL[i + 1..].iter().all(|o| o.code() != r.code()), "{} twice", r.name());
+            assert_eq!(Reason::from_name(r.name()), Some(*r));
+        }
+        assert_eq!(Reason::from_name("interaction_torque"), Some(Reason::InteractionTorque));
+        assert_eq!(Reason::from_name("stale/foot_imu"), Some(Reason::Stale(Source::FootImu)));
+        assert_eq!(Reason::from_name("no_such_reason"), None);
     }
 
     #[test]
