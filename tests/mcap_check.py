@@ -10,7 +10,8 @@
   file itself carries for its channel.
 
 Checks: the channels are /telemetry (exo.Telemetry) and, if CAN was logged,
-/can (exo.CanFrame), JSON encoded; the summary's message counts match the
+/can (exo.CanFrame), and, if exo-run logged events, /events (exo.Event, a known
+kind and words), JSON encoded; the summary's message counts match the
 messages read; log times never go back and equal each message's t_s; each leg
 has one telemetry message per tick, the median step `--period-s` (exo-run skips
 deadlines already past after an overrun); every leg named is
@@ -27,6 +28,9 @@ import sys
 import jsonschema
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+
+
+EVENT_KINDS = {"state", "drive_fault", "stop", "port_failed", "operator", "arm_refused", "channel_lost", "overrun"}
 
 
 def fail(msg):
@@ -64,7 +68,7 @@ def main():
         channels = {c.topic: c for c in summary.channels.values()}
         if "/telemetry" not in channels:
             fail(f"no /telemetry channel (channels: {sorted(channels)})")
-        expected_schema = {"/telemetry": "exo.Telemetry", "/can": "exo.CanFrame"}
+        expected_schema = {"/telemetry": "exo.Telemetry", "/can": "exo.CanFrame", "/events": "exo.Event"}
         validators = {}
         for topic, ch in channels.items():
             if topic not in expected_schema:
@@ -77,6 +81,7 @@ def main():
         last_log = {}
         ticks = {}
         frames = []
+        events = []
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             topic, validator = validators[channel.id]
             body = json.loads(message.data)
@@ -98,6 +103,10 @@ def main():
                 if not 0 <= body["phase"] <= 4 or not 0 <= body["mode"] <= 4:
                     fail(f"/telemetry message {message.sequence}: phase {body['phase']} mode {body['mode']}")
                 ticks.setdefault(body["leg"], []).append(body["t_s"])
+            elif topic == "/events":
+                if body["kind"] not in EVENT_KINDS or not body["text"].strip():
+                    fail(f"/events message {message.sequence}: kind {body['kind']!r}, text {body['text']!r}")
+                events.append(body["kind"])
             else:
                 if not 0 <= body["id"] < 0x800 or len(body["data"]) % 2 or len(body["data"]) > 16:
                     fail(f"/can message {message.sequence}: id {body['id']:#x} data {body['data']!r}")
@@ -132,7 +141,7 @@ def main():
             fail(f"/can holds {len(frames)} frames, the candump log {len(dump)}; first difference at frame {first}")
     legs = ", ".join(f"leg {k}: {len(v)} ticks" for k, v in sorted(ticks.items()))
     print(f"mcap_check: pass — profile {header.profile!r}, {legs}, {len(frames)} CAN frames"
-          + (" (= candump log)" if args.candump else ""))
+          + (" (= candump log)" if args.candump else "") + f", {len(events)} events")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@
 //! wait. A log that fails to write (a full disk) is closed with a message and
 //! the rest go on.
 
-use super::mcap::{CanFrameMessage, McapLog, TelemetryMessage};
+use super::mcap::{CanFrameMessage, EventMessage, McapLog, TelemetryMessage};
 use super::record::{ChannelLoss, Command, Event, Origin, Receiver, Record, TickRecord};
 use super::stream::UdpStream;
 use crate::bus::canopen::{DriveState, RawFrame};
@@ -253,51 +253,80 @@ impl Writers {
         self.report_failures();
     }
 
-    /// One event, as a line for the person at the console.
+    /// One event: a line for the person at the console, and the same words in the MCAP log.
     fn event(&mut self, e: &Event) {
-        let s = |t_us: u64| t_us as f64 * 1e-6;
-        match *e {
-            Event::State { t_us, leg, state, reason } => match reason {
-                Some(r) => self.say(format_args!("leg {leg} at {:.3} s: {}: {r} ({})", s(t_us), state_name(state), r.name())),
-                None => self.say(format_args!("leg {leg} at {:.3} s: {}", s(t_us), state_name(state))),
-            },
-            Event::DriveFault { t_us, leg, fault } => self.say(format_args!("leg {leg} at {:.3} s: drive fault: {fault}", s(t_us))),
-            Event::Stop { t_us, leg, outcome } => self.say(format_args!("leg {leg} at {:.3} s: {outcome}", s(t_us))),
-            Event::PortFailed { t_us, leg, kind } => {
-                let iface = self.iface(leg).to_string();
-                self.say(format_args!("leg {leg} at {:.3} s: the interface {iface} failed ({kind}): taken as a bus-off", s(t_us)))
-            }
-            Event::Operator { t_us, command, origin } => {
-                let what = match command {
-                    Command::Arm => "arm",
-                    Command::Stop => "stop",
-                    Command::Reset => "reset",
-                    Command::Quit => "quit: quick stop, then disable",
-                };
-                match origin {
-                    Origin::Terminal => self.say(format_args!("{what} at {:.3} s (operator)", s(t_us))),
-                    Origin::Signal(n) => self.say(format_args!("{what} at {:.3} s (signal {n})", s(t_us))),
-                    Origin::ConsoleLost => self.say(format_args!("{what} at {:.3} s (the console failed)", s(t_us))),
-                }
-            }
-            Event::ArmRefused { leg, state, .. } => self.say(format_args!(
-                "not armed: leg {leg} is {} (every leg must be ready; a latched stop needs `reset` first)",
-                state_name(state)
-            )),
-            Event::ChannelLost { t_us, why } => {
-                let cause = match why {
-                    ChannelLoss::EndOfInput => "ended".to_string(),
-                    ChannelLoss::ReadError(k) => std::format!("failed ({k})"),
-                };
-                self.say(format_args!(
-                    "the operator's input {cause} at {:.3} s: nobody can stop the legs from here, so they are stopped; quit with SIGINT or SIGTERM",
-                    s(t_us)
-                ))
-            }
-            Event::Overrun { t_us, interval_us } => {
-                self.say(format_args!("at {:.3} s: a tick came {:.1} ms after the one before", s(t_us), interval_us as f64 * 1e-3))
+        let (t_us, leg, kind, text) = event_words(e, |leg| self.iface(leg).to_string());
+        self.say(format_args!("{text}"));
+        if self.mcap.is_some() {
+            let message = EventMessage { t_s: t_us as f64 * 1e-6, leg, kind, text };
+            if let Some(Err(e)) = self.mcap.as_mut().map(|m| m.event(&message)) {
+                self.failures.push(std::format!("the MCAP log stopped: {e}"));
+                self.mcap = None;
             }
         }
+        self.report_failures();
+    }
+}
+
+/// An event's time, leg, kind (as `/events` names it) and words; `iface`
+/// names a leg's CAN interface.
+fn event_words(e: &Event, iface: impl Fn(u8) -> String) -> (u64, Option<u8>, &'static str, String) {
+    let s = |t_us: u64| t_us as f64 * 1e-6;
+    match *e {
+        Event::State { t_us, leg, state, reason } => {
+            let text = match reason {
+                Some(r) => std::format!("leg {leg} at {:.3} s: {}: {r} ({})", s(t_us), state_name(state), r.name()),
+                None => std::format!("leg {leg} at {:.3} s: {}", s(t_us), state_name(state)),
+            };
+            (t_us, Some(leg), "state", text)
+        }
+        Event::DriveFault { t_us, leg, fault } => {
+            (t_us, Some(leg), "drive_fault", std::format!("leg {leg} at {:.3} s: drive fault: {fault}", s(t_us)))
+        }
+        Event::Stop { t_us, leg, outcome } => (t_us, Some(leg), "stop", std::format!("leg {leg} at {:.3} s: {outcome}", s(t_us))),
+        Event::PortFailed { t_us, leg, kind } => (
+            t_us,
+            Some(leg),
+            "port_failed",
+            std::format!("leg {leg} at {:.3} s: the interface {} failed ({kind}): taken as a bus-off", s(t_us), iface(leg)),
+        ),
+        Event::Operator { t_us, command, origin } => {
+            let what = match command {
+                Command::Arm => "arm",
+                Command::Stop => "stop",
+                Command::Reset => "reset",
+                Command::Quit => "quit: quick stop, then disable",
+            };
+            let text = match origin {
+                Origin::Terminal => std::format!("{what} at {:.3} s (operator)", s(t_us)),
+                Origin::Signal(n) => std::format!("{what} at {:.3} s (signal {n})", s(t_us)),
+                Origin::ConsoleLost => std::format!("{what} at {:.3} s (the console failed)", s(t_us)),
+            };
+            (t_us, None, "operator", text)
+        }
+        Event::ArmRefused { t_us, leg, state } => (
+            t_us,
+            Some(leg),
+            "arm_refused",
+            std::format!("not armed: leg {leg} is {} (every leg must be ready; a latched stop needs `reset` first)", state_name(state)),
+        ),
+        Event::ChannelLost { t_us, why } => {
+            let cause = match why {
+                ChannelLoss::EndOfInput => "ended".to_string(),
+                ChannelLoss::ReadError(k) => std::format!("failed ({k})"),
+            };
+            let text = std::format!(
+                "the operator's input {cause} at {:.3} s: nobody can stop the legs from here, so they are stopped; quit with SIGINT or SIGTERM",
+                s(t_us)
+            );
+            (t_us, None, "channel_lost", text)
+        }
+        Event::Overrun { t_us, interval_us } => (
+            t_us,
+            None,
+            "overrun",
+            std::format!("at {:.3} s: a tick came {:.1} ms after the one before", s(t_us), interval_us as f64 * 1e-3),
+        ),
     }
 }
 

@@ -4,7 +4,10 @@
 //! Channels:
 //! - `/telemetry` (schema `exo.Telemetry`): one message per leg and tick,
 //!   [`TelemetryMessage`];
-//! - `/can` (schema `exo.CanFrame`): every frame sent and received, [`CanFrameMessage`].
+//! - `/can` (schema `exo.CanFrame`): every frame sent and received, [`CanFrameMessage`];
+//! - `/events` (schema `exo.Event`): what the console told the operator, in
+//!   order (state changes with their reasons, the operator's commands, drive
+//!   faults, how each stop ended, overruns), [`EventMessage`].
 //!
 //! exo-run writes it (`--mcap`), and the lab for simulated runs; the live
 //! UDP stream sends the same telemetry messages ([`crate::host::stream`]).
@@ -68,6 +71,20 @@ pub struct CanFrameMessage {
     pub data: String,
 }
 
+/// One line the console printed, as it printed it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EventMessage {
+    pub t_s: f64,
+    /// The leg it is about; none for the operator's commands and the loop's own events.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub leg: Option<u8>,
+    /// What kind of event: `state`, `drive_fault`, `stop`, `port_failed`,
+    /// `operator`, `arm_refused`, `channel_lost`, `overrun`.
+    pub kind: &'static str,
+    /// The words.
+    pub text: String,
+}
+
 const TELEMETRY_SCHEMA: &str = r#"{"title":"exo.Telemetry","type":"object","properties":{
 "t_s":{"type":"number"},"leg":{"type":"integer"},"supervisor":{"type":"string"},"reason":{"type":"string"},
 "drive_link":{"type":"string"},"drive_state":{"type":"string"},"phase":{"type":"integer"},"mode":{"type":"integer"},
@@ -84,6 +101,10 @@ const CAN_SCHEMA: &str = r#"{"title":"exo.CanFrame","type":"object","properties"
 "t_s":{"type":"number"},"iface":{"type":"string"},"id":{"type":"integer"},"data":{"type":"string"}},
 "required":["t_s","iface","id","data"]}"#;
 
+const EVENT_SCHEMA: &str = r#"{"title":"exo.Event","type":"object","properties":{
+"t_s":{"type":"number"},"leg":{"type":"integer"},"kind":{"type":"string"},"text":{"type":"string"}},
+"required":["t_s","kind","text"]}"#;
+
 /// An MCAP file being written.
 ///
 /// mcap 0.24's `Writer` finishes the file when dropped, and panics doing so
@@ -97,6 +118,7 @@ pub struct McapLog<W: Write + Seek> {
     writer: Option<mcap::Writer<BufWriter<W>>>,
     telemetry: u16,
     can: u16,
+    events: u16,
     sequence: u32,
 }
 
@@ -131,14 +153,19 @@ impl<W: Write + Seek> McapLog<W> {
     /// Start the file: header, schemas and channels.
     pub fn new(out: W) -> Result<Self, McapError> {
         let mut writer = mcap::WriteOptions::new().compression(None).profile("").create(BufWriter::new(out))?;
-        let mut channels = || -> Result<(u16, u16), McapError> {
+        let mut channels = || -> Result<[u16; 3], McapError> {
             let meta = BTreeMap::new();
             let ts = writer.add_schema("exo.Telemetry", "jsonschema", TELEMETRY_SCHEMA.as_bytes())?;
             let cs = writer.add_schema("exo.CanFrame", "jsonschema", CAN_SCHEMA.as_bytes())?;
-            Ok((writer.add_channel(ts, "/telemetry", "json", &meta)?, writer.add_channel(cs, "/can", "json", &meta)?))
+            let es = writer.add_schema("exo.Event", "jsonschema", EVENT_SCHEMA.as_bytes())?;
+            Ok([
+                writer.add_channel(ts, "/telemetry", "json", &meta)?,
+                writer.add_channel(cs, "/can", "json", &meta)?,
+                writer.add_channel(es, "/events", "json", &meta)?,
+            ])
         };
         match channels() {
-            Ok((telemetry, can)) => Ok(Self { writer: Some(writer), telemetry, can, sequence: 0 }),
+            Ok([telemetry, can, events]) => Ok(Self { writer: Some(writer), telemetry, can, events, sequence: 0 }),
             Err(e) => {
                 std::mem::forget(writer);
                 Err(e)
@@ -171,6 +198,11 @@ impl<W: Write + Seek> McapLog<W> {
     pub fn frame(&mut self, m: &CanFrameMessage) -> Result<(), McapError> {
         let json = serde_json::to_vec(m).unwrap_or_default();
         self.write(self.can, m.t_s, &json)
+    }
+
+    pub fn event(&mut self, m: &EventMessage) -> Result<(), McapError> {
+        let json = serde_json::to_vec(m).unwrap_or_default();
+        self.write(self.events, m.t_s, &json)
     }
 
     /// Write the summary and index; the file is complete.
