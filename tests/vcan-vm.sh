@@ -28,7 +28,8 @@
 # setpoint within the limit, loop timing) and decodes the candump log with
 # python-can, cantools and canopen (tests/candump_check.py), and exo-run's
 # MCAP log of run 1 with mcap.dev's reader against the same candump, and
-# exo-nodes' log of the world's truth (tests/mcap_check.py).
+# exo-nodes' log of the world's truth (tests/mcap_check.py), and `exo-lab
+# analyze` of run 1 against the same reader (tests/analyze_check.py).
 #
 #   tests/vcan-vm.sh            # needs root or sudo for apt-get the first time
 #
@@ -311,4 +312,12 @@ done
 python3 tests/mcap_check.py "$work/run1.mcap" --candump "$work/run1.candump.log"
 [ -s "$work/nodes1.mcap" ] || fail "run 1: no MCAP log of exo-nodes came out of the VM"
 python3 tests/mcap_check.py "$work/nodes1.mcap" --true-phase
+# The analysis of a real run: the per-phase table, the stop in words, the
+# operator's commands, the figures; checked against mcap.dev's reader.
+cargo build --release -q -p exo-lab
+"$root/target/release/exo-lab" analyze "$work/run1.mcap" --out "$work/run1-analysis" || fail "run 1: exo-lab analyze failed"
+"$root/target/release/exo-lab" analyze "$work/run1.mcap" --json > "$work/run1-analysis.json"
+python3 tests/analyze_check.py "$work/run1.mcap" "$work/run1-analysis.json" --expect-stop operator_stop || fail "run 1: the analysis differs from the log"
+grep -q '"kind": "operator"' "$work/run1-analysis.json" || fail "run 1: the operator's arm is not in the MCAP log's events"
+[ -s "$work/run1-analysis/leg0_timeline.png" ] || fail "run 1: no timeline figure"
 echo "vcan-vm: pass — $r1"

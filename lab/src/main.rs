@@ -1,12 +1,12 @@
 //! `exo-lab`: the lab's command line — the paper's experiments on the
-//! simulated world, the report folder, replay and gait calibration of
-//! recorded trials, the fault campaign.
+//! simulated world, the report folder, the analysis of recorded runs,
+//! replay and gait calibration of recorded trials, the fault campaign.
 //!
 //! Exit codes: 0 success, 1 a design refused by a proof, 2 bad input,
 //! unreadable files or usage, 3 a solver failure (no verdict).
 
 use clap::{Parser, Subcommand};
-use exo_lab::{plots, replay, simulate};
+use exo_lab::{analyze, plots, replay, simulate};
 use exo_runtime::CheckedGains;
 use exo_synth::cli::{input, load_subject, read_artifact, Failure, Output};
 use std::path::{Path, PathBuf};
@@ -16,13 +16,14 @@ use std::process::ExitCode;
 #[command(
     name = "exo-lab",
     version,
-    about = "The lab of the Markovian transparency controller: simulated experiments, reports, replay and calibration",
+    about = "The lab of the Markovian transparency controller: simulated experiments, reports, analysis of recorded runs, replay and calibration",
     long_about = "Runs the paper's experiments (Sec. IV) on the simulated world of exo-sim through the \
-runtime's own tick, writes report folders with figures, replays recorded IMU trials through the \
-runtime's estimator and gait detector, and proposes the detector's thresholds. A subject file \
+runtime's own tick, writes report folders with figures, analyses recorded runs (exo-run's MCAP \
+logs), replays recorded IMU trials through the runtime's estimator and gait detector, and proposes \
+the detector's thresholds. A subject file \
 (.toml) is compiled and proved first, as `exo-synth build` would; an artifact (.gains) is read as \
 the runtime would.",
-    after_help = "Examples:\n  exo-lab simulate gains/paper.toml                  # Table II per controller\n  exo-lab simulate gains/paper.toml --subjects 20    # Monte Carlo over 20 simulated subjects\n  exo-lab simulate gains/paper.gains --faults        # the fault campaign\n  exo-lab report gains/paper.toml --out target/report\n  exo-lab replay trial.csv --artifact gains/paper.gains -o out.csv\n  exo-lab calibrate-gait walk.csv --artifact gains/paper.gains"
+    after_help = "Examples:\n  exo-lab simulate gains/paper.toml                  # Table II per controller\n  exo-lab simulate gains/paper.toml --subjects 20    # Monte Carlo over 20 simulated subjects\n  exo-lab simulate gains/paper.gains --faults        # the fault campaign\n  exo-lab report gains/paper.toml --out target/report\n  exo-lab analyze run.mcap --out target/run         # a recorded run: table, stops, events, figures\n  exo-lab replay trial.csv --artifact gains/paper.gains -o out.csv\n  exo-lab calibrate-gait walk.csv --artifact gains/paper.gains"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -92,6 +93,26 @@ enum Command {
         /// close-up of that transition: what the wearer felt there.
         #[arg(long, value_parser = scenario_names())]
         scenario: Option<String>,
+    },
+    /// Analyse a recorded run: exo-run's MCAP log (`--mcap`), the lab's
+    /// (`simulate --mcap`) or exo-nodes'.
+    ///
+    /// Prints per leg τ_i per detected gait phase while the leg was running,
+    /// beside the paper's Table II (a real run has no true phase; a simulated
+    /// one's agreement with it is given), the tick timing, every state of the
+    /// supervisor with its reason in words, and the events the console
+    /// printed (the operator's commands, drive faults, how each stop ended).
+    /// With --out, a timeline per leg (torques, knee, motor, phase; stops and
+    /// commands marked) and the per-phase table as SVG and PNG.
+    Analyze {
+        /// The MCAP log.
+        run: PathBuf,
+        /// Folder for the figures (created).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print one JSON object instead of the tables.
+        #[arg(long)]
+        json: bool,
     },
     /// Run the runtime's estimator and gait detector over a recorded trial.
     ///
@@ -464,6 +485,42 @@ fn cmd_report(file: &Path, dir: &Path, sim: &SimArgs, window: f64, out: &mut Out
     Ok(no_data_status(&r))
 }
 
+fn cmd_analyze(run: &Path, dir: Option<&Path>, as_json: bool, out: &mut Output) -> Result<u8, Failure> {
+    let bytes = std::fs::read(run).map_err(|e| input(format!("{}: cannot read: {e}", run.display())))?;
+    let rec = analyze::read(&bytes).map_err(|e| input(format!("{}: {e}", run.display())))?;
+    let a = analyze::analyze(&rec);
+    let mut figures = Vec::new();
+    if let Some(dir) = dir {
+        plots::load_font().map_err(|e| input(e.to_string()))?;
+        std::fs::create_dir_all(dir).map_err(|e| input(format!("{}: cannot create: {e}", dir.display())))?;
+        for leg in &a.legs {
+            let stem = format!("leg{}_timeline", leg.leg);
+            let marks = analyze::marks(&a, leg);
+            let marks: Vec<plots::Mark> = marks.iter().map(|(t, l)| (*t, l.as_str())).collect();
+            let samples = analyze::samples(&rec.legs[&leg.leg]);
+            plots::write_recorded_timeline(dir, &stem, &format!("leg {}", leg.leg), &samples, &marks)
+                .map_err(|e| input(format!("{}: cannot write {stem}: {e}", dir.display())))?;
+            figures.push(dir.join(format!("{stem}.svg")));
+        }
+        let json_path = dir.join("analysis.json");
+        std::fs::write(&json_path, json(&a)?).map_err(|e| input(format!("{}: cannot write: {e}", json_path.display())))?;
+    }
+    if as_json {
+        out.text(&(json(&a)? + "\n"));
+    } else {
+        out.text(&analyze::render(&a, &run.display().to_string()));
+        if let Some(dir) = dir {
+            let n = figures.len();
+            out.line(&format!(
+                "\nwrote {} (analysis.json, {n} timeline figure{} as SVG and PNG)",
+                dir.display(),
+                if n == 1 { "" } else { "s" }
+            ));
+        }
+    }
+    Ok(0)
+}
+
 fn cmd_replay(trial: &Path, artifact: &Path, csv_out: Option<&Path>, out: &mut Output) -> Result<u8, Failure> {
     let g = read_artifact(artifact)?.gains;
     let rows = replay::read_trial(trial).map_err(input)?;
@@ -518,6 +575,7 @@ fn run(cli: Cli, out: &mut Output) -> Result<u8, Failure> {
         Command::Simulate { file, sim, tune_pid, faults, json, scenario: None } => cmd_simulate(&file, &sim, tune_pid, faults, json, out),
         Command::Report { file, out: dir, sim, scenario: Some(name), .. } => cmd_scenario_report(&file, &dir, &sim, &name, out),
         Command::Report { file, out: dir, sim, window, scenario: None } => cmd_report(&file, &dir, &sim, window, out),
+        Command::Analyze { run, out: dir, json } => cmd_analyze(&run, dir.as_deref(), json, out),
         Command::Replay { trial, artifact, out: csv } => cmd_replay(&trial, &artifact, csv.as_deref(), out),
         Command::CalibrateGait { trial, artifact, simulated, seed, seconds } => {
             cmd_calibrate_gait(trial.as_deref(), &artifact, simulated, seed, seconds, out)

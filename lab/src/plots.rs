@@ -170,6 +170,54 @@ pub fn write_scenario_timeline(dir: &Path, stem: &str, title: &str, runs: &[(&st
     Ok(())
 }
 
+/// A recorded run's time course (`exo-lab analyze`): torques, knee,
+/// command, detected phase and whether the leg was running, the stops and
+/// the operator's commands marked. Quantities the log does not hold are NaN
+/// in `samples` and not drawn.
+fn recorded_timeline<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, samples: &[Sample], marks: &[Mark]) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let areas = root.split_evenly((4, 1));
+    let (tau_i, tau_r, tau_d) = (|s: &Sample| s.tau_i, |s: &Sample| s.tau_r, |s: &Sample| s.tau_r_desired);
+    marked_panel(
+        &areas[0],
+        &[("τ_i", samples, &tau_i), ("τ_r", samples, &tau_r), ("τ_r desired", samples, &tau_d)],
+        &format!("{title}: torques"),
+        "Nm",
+        marks,
+    )?;
+    let (knee, knee_rate) = (|s: &Sample| s.knee_estimate, |s: &Sample| s.dphi_h);
+    marked_panel(
+        &areas[1],
+        &[("knee angle (estimate) [rad]", samples, &knee), ("knee velocity [rad/s]", samples, &knee_rate)],
+        "knee",
+        "rad, rad/s",
+        marks,
+    )?;
+    let (command, motor) = (|s: &Sample| s.command, |s: &Sample| s.motor_velocity);
+    marked_panel(&areas[2], &[("ω command", samples, &command), ("ω measured", samples, &motor)], "motor velocity", "rad/s", marks)?;
+    let (phase, running) = (|s: &Sample| s.mode as f64, |s: &Sample| if s.running { 5.0 } else { -1.0 });
+    marked_panel(
+        &areas[3],
+        &[("detected phase (0 = LR … 4 = TSW)", samples, &phase), ("running (5) or not (−1)", samples, &running)],
+        "gait phase and supervisor",
+        "",
+        marks,
+    )?;
+    root.present()?;
+    Ok(())
+}
+
+/// A recorded run's time course as `stem.svg` and `stem.png` (see [`recorded_timeline`]).
+pub fn write_recorded_timeline(dir: &Path, stem: &str, title: &str, samples: &[Sample], marks: &[Mark]) -> Result<()> {
+    load_font()?;
+    recorded_timeline(SVGBackend::new(&dir.join(format!("{stem}.svg")), (1400, 1100)).into_drawing_area(), title, samples, marks)?;
+    recorded_timeline(BitMapBackend::new(&dir.join(format!("{stem}.png")), (1400, 1100)).into_drawing_area(), title, samples, marks)?;
+    Ok(())
+}
+
 fn timeline<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, name: &str, samples: &[Sample]) -> Result<()>
 where
     DB::ErrorType: 'static,

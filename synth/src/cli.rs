@@ -355,7 +355,7 @@ pub fn diff(a: &Path, b: &Path, tol: f64, out: &mut Output) -> Result<u8, Failur
 }
 
 /// The lab's commands that `exo-synth` runs through `exo-lab`.
-pub const LAB_COMMANDS: [&str; 4] = ["simulate", "report", "replay", "calibrate-gait"];
+pub const LAB_COMMANDS: [&str; 5] = ["simulate", "report", "analyze", "replay", "calibrate-gait"];
 
 /// Run `exo-lab` (next to this executable) with `args`, passing its exit code on.
 pub fn forward_to_lab(args: &[String]) -> Result<u8, Failure> {

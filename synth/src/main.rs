@@ -3,7 +3,7 @@
 //! Exit codes: 0 success (and "equal" for `diff`), 1 a design refused by a
 //! proof with evidence (or "different" for `diff`), 2 bad input, unreadable
 //! files or usage, 3 a numerical failure of a solver that gives no verdict.
-//! The lab's commands (`simulate`, `report`, `replay`, `calibrate-gait`)
+//! The lab's commands (`simulate`, `report`, `analyze`, `replay`, `calibrate-gait`)
 //! live in `exo-lab`; given here they run it, so that this binary links
 //! nothing it does not prove with.
 
@@ -24,7 +24,7 @@ the runtime uses, the true models at the uncertainty range vertices) and writes 
 binary artifact. Nothing is written when a proof fails.\n\n\
 Exit status: 0 success; 1 refused by a proof (the evidence is printed), or `diff` found a \
 difference; 2 bad input or usage; 3 a solver failed numerically (no verdict either way).\n\n\
-The lab's commands (simulate, report, replay, calibrate-gait) are in `exo-lab`; `exo-synth \
+The lab's commands (simulate, report, analyze, replay, calibrate-gait) are in `exo-lab`; `exo-synth \
 simulate ...` and the others run it from the same folder.",
     after_help = "Examples:\n  exo-synth build gains/paper.toml          # writes gains/paper.gains\n  exo-synth keygen ~/.exo/lab.key           # a signing key pair (lab.key, lab.key.pub)\n  exo-synth build gains/paper.toml --sign ~/.exo/lab.key   # a signed artifact for exo-run\n  exo-synth check gains/paper.toml -v       # proofs and structure only, nothing written\n  exo-synth inspect gains/paper.gains       # per-mode gain table\n  exo-synth diff gains/paper.toml gains/paper.gains   # rebuild and compare\n  exo-synth image gains/paper.gains         # paper.bin + paper.hex for the firmware's flash partition\n  exo-synth schema > schemas/subject.schema.json\n  exo-lab simulate gains/paper.toml         # the paper's gait experiment (the lab)"
 )]
@@ -117,7 +117,7 @@ dfu-util -a 0 -s 0x0807C000 -D target/paper-physical.bin   # over the ROM's USB 
     },
     /// Print the JSON Schema of the parameter file.
     Schema,
-    /// Commands of the lab (`exo-lab`): simulate, report, replay, calibrate-gait.
+    /// Commands of the lab (`exo-lab`): simulate, report, analyze, replay, calibrate-gait.
     #[command(external_subcommand)]
     Lab(Vec<String>),
 }
