@@ -9,7 +9,7 @@ use exo_runtime::core::normative::SpeedClass;
 /// The paper's gait: 2 km/h, the VerySlow class of Schwartz 2008, at about
 /// 0.71 strides/s (0.56 m/s with a 0.78 m stride): a 1.4 s cycle. For the
 /// detector's calibration trial; a run walks its artifact's `gait_demand`.
-pub const PAPER_STRIDE_S: f64 = 1.4;
+pub const PAPER_STRIDE_S: f64 = exo_runtime::core::normative::REFERENCE_STRIDE.1;
 
 /// Amplitude of the pelvis's rotation about the vertical in gait [rad].
 pub const PELVIS_YAW_RAD: f64 = 0.07;

@@ -13,6 +13,8 @@
 
 use crate::motion::{Free, MotionSample};
 use crate::rng::Rng;
+/// The stride period of a speed class from the declared one (the runtime's normative model).
+pub use exo_runtime::core::normative::stride_period;
 use exo_runtime::core::normative::SpeedClass;
 
 /// The scenarios `exo-lab simulate --scenario` runs.
@@ -153,16 +155,6 @@ enum Step {
     Stop,
     /// Standing: free movements for this long [s] (ramped in and out).
     Free(f64),
-}
-
-/// The stride period of a speed class [s], from the declared one of the
-/// artifact: at a constant walk ratio (step length over cadence, about
-/// 0.0064 m·min/step across speeds: Sekiya & Nagasaki, Gait & Posture 7,
-/// 1998), cadence grows with the square root of speed, so the period scales
-/// as `sqrt(v_declared / v)` with the classes' dimensionless speeds
-/// (Schwartz 2008). From 1.4 s at VerySlow: 1.08, 0.89, 0.78, 0.70 s.
-pub fn stride_period(class: SpeedClass, declared: SpeedClass, declared_period_s: f64) -> f64 {
-    declared_period_s * (declared.dimensionless_speed() / class.dimensionless_speed()).sqrt()
 }
 
 /// Quiet stance: the knee near full extension and the hip neutral (Perry &

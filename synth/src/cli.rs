@@ -81,6 +81,42 @@ pub fn load_subject(path: &Path) -> Result<Subject, Failure> {
     Subject::load(path).map_err(|e| input(e.to_string()))
 }
 
+/// `new`: write a subject file (see [`crate::scaffold`]) to `path` (default
+/// NAME.toml), never over an existing file.
+pub fn new_subject(
+    name: &str,
+    mass_kg: f64,
+    height_m: f64,
+    robot: &Path,
+    speed_class: exo_runtime::core::normative::SpeedClass,
+    path: Option<&Path>,
+    out: &mut Output,
+) -> Result<u8, Failure> {
+    let robot_text = std::fs::read_to_string(robot).map_err(|e| input(format!("{}: cannot read: {e}", robot.display())))?;
+    let command = std::env::args().map(|a| if a.contains(' ') { format!("'{a}'") } else { a }).collect::<Vec<_>>().join(" ");
+    let text = crate::scaffold::subject_file(&crate::scaffold::NewSubject {
+        name,
+        mass_kg,
+        height_m,
+        speed_class,
+        robot_path: robot,
+        robot_text: &robot_text,
+        command: &command,
+    })
+    .map_err(input)?;
+    let path = path.map_or_else(|| PathBuf::from(format!("{name}.toml")), Path::to_path_buf);
+    let mut file = std::fs::OpenOptions::new().write(true).create_new(true).open(&path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::AlreadyExists {
+            input(format!("{}: exists; `new` never overwrites (choose another -o)", path.display()))
+        } else {
+            input(format!("{}: cannot create: {e}", path.display()))
+        }
+    })?;
+    std::io::Write::write_all(&mut file, text.as_bytes()).map_err(|e| input(format!("{}: cannot write: {e}", path.display())))?;
+    out.line(&format!("wrote {}; next: exo-synth check {}", path.display(), path.display()));
+    Ok(0)
+}
+
 /// Compile the subject file at `path`; errors name the file (and the line
 /// of a setting the model refuses).
 pub fn compile_file(path: &Path) -> Result<design::Design, Failure> {

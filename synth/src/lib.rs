@@ -29,6 +29,7 @@ pub mod params;
 pub mod random;
 pub mod report;
 pub mod rlqr;
+pub mod scaffold;
 pub mod sdp;
 pub mod signing;
 pub mod spectral;

@@ -59,6 +59,38 @@ enum Command {
         #[arg(long, default_value = "exo artifact signing key")]
         comment: String,
     },
+    /// Write a subject file for a new wearer on a robot: from the wearer's
+    /// body mass and height, the robot's [robot] and [actuator] tables and a
+    /// speed class, with Table I's human impedances as the starting point and
+    /// every value's source beside it. It builds and passes `check` as
+    /// written; `exo-lab calibrate-gait` then tunes the detector from the
+    /// wearer's own walk. Never overwrites.
+    #[command(
+        after_help = "Example:\n  exo-synth new --name wearer-1 --mass 72 --height 1.78 --robot gains/paper-physical.toml -o wearer-1.toml\n  \
+exo-synth check wearer-1.toml"
+    )]
+    New {
+        /// The subject's name (1 to 64 printable characters, no spaces).
+        #[arg(long)]
+        name: String,
+        /// Body mass [kg].
+        #[arg(long)]
+        mass: f64,
+        /// Body height [m].
+        #[arg(long)]
+        height: f64,
+        /// A TOML file with the robot's [robot] and [actuator] tables (a robot
+        /// file, or a subject file whose robot is reused).
+        #[arg(long)]
+        robot: PathBuf,
+        /// The gait the wearer will walk (Schwartz 2008's classes); the
+        /// stride period is scaled to the wearer's height.
+        #[arg(long, value_enum, default_value_t = SpeedArg::VerySlow)]
+        speed_class: SpeedArg,
+        /// Output subject file (default: NAME.toml).
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+    },
     /// Run the proofs and print the report; write nothing.
     Check {
         /// Subject parameter file (TOML).
@@ -122,10 +154,37 @@ dfu-util -a 0 -s 0x0807C000 -D target/paper-physical.bin   # over the ROM's USB 
     Lab(Vec<String>),
 }
 
+/// Schwartz 2008's speed classes, as the subject file spells them.
+#[derive(Clone, Copy, clap::ValueEnum)]
+#[clap(rename_all = "snake_case")]
+enum SpeedArg {
+    VerySlow,
+    Slow,
+    Free,
+    Fast,
+    VeryFast,
+}
+
+impl From<SpeedArg> for exo_runtime::core::normative::SpeedClass {
+    fn from(s: SpeedArg) -> Self {
+        use exo_runtime::core::normative::SpeedClass as C;
+        match s {
+            SpeedArg::VerySlow => C::VerySlow,
+            SpeedArg::Slow => C::Slow,
+            SpeedArg::Free => C::Free,
+            SpeedArg::Fast => C::Fast,
+            SpeedArg::VeryFast => C::VeryFast,
+        }
+    }
+}
+
 fn run(cli: Cli, out: &mut cli::Output) -> Result<u8, Failure> {
     match cli.command {
         Command::Build { file, out: path, sign, quiet } => cli::build(&file, path.as_deref(), sign.as_deref(), quiet, out),
         Command::Keygen { key, comment } => cli::keygen(&key, &comment, out),
+        Command::New { name, mass, height, robot, speed_class, out: path } => {
+            cli::new_subject(&name, mass, height, &robot, speed_class.into(), path.as_deref(), out)
+        }
         Command::Check { file, verbose, mu_table, json } => cli::check(&file, verbose, mu_table, json, out),
         Command::Inspect { artifact, json } => cli::inspect(&artifact, json, out),
         Command::Diff { a, b, tol } => cli::diff(&a, &b, tol, out),

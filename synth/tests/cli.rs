@@ -183,3 +183,36 @@ fn check_json_reports_the_feasibility_in_si_units_and_an_infeasible_robot_is_ref
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["refused"].as_str().unwrap().contains("cannot follow"));
 }
+
+/// The `[robot]` and `[actuator]` sections of a subject file, as a robot file would hold them.
+fn robot_file(subject: &str) -> String {
+    let src = std::fs::read_to_string(root().join(subject)).unwrap();
+    let section = |name: &str| {
+        let start = src.find(&format!("\n[{name}]")).unwrap();
+        let end = src[start + 1..].find("\n[").map_or(src.len(), |e| start + 1 + e);
+        src[start..end].to_string()
+    };
+    format!("# the paper's drive{}{}\n", section("robot"), section("actuator"))
+}
+
+#[test]
+fn a_new_subject_from_measurements_builds_and_passes_check_as_written() {
+    let dir = tempdir("new");
+    let robot = dir.join("robot.toml");
+    std::fs::write(&robot, robot_file("gains/paper-physical.toml")).unwrap();
+    let subject = dir.join("wearer-1.toml");
+    let args = ["new", "--name", "wearer-1", "--mass", "72", "--height", "1.78", "--robot", robot.to_str().unwrap(), "-o"];
+    let o = exo(&[&args[..], &[subject.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    let o = exo(&["check", subject.to_str().unwrap()]);
+    assert!(o.status.success() && text(&o).contains("all proofs passed"), "{}", text(&o));
+    // Never over an existing file; a robot file without its actuator is refused by name.
+    let o = exo(&[&args[..], &[subject.to_str().unwrap()]].concat());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).contains("never overwrites"), "{}", text(&o));
+    std::fs::write(&robot, "[robot]\nj_r = 0.4\n").unwrap();
+    let o = exo(&[&args[..], &[dir.join("other.toml").to_str().unwrap()]].concat());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).contains("no [actuator] table"), "{}", text(&o));
+    assert!(!dir.join("other.toml").exists());
+}

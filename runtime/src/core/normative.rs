@@ -369,6 +369,30 @@ const ANKLE_VERYFAST: Curve = Curve {
     ],
 };
 
+/// The stride period of a speed class [s], from the declared one of the
+/// artifact: at a constant walk ratio (step length over cadence, about
+/// 0.0064 m·min/step across speeds: Sekiya & Nagasaki, Gait & Posture 7,
+/// 1998), cadence grows with the square root of speed, so the period scales
+/// as `sqrt(v_declared / v)` with the classes' dimensionless speeds
+/// (Schwartz 2008). From 1.4 s at VerySlow: 1.08, 0.89, 0.78, 0.70 s.
+pub fn stride_period(class: SpeedClass, declared: SpeedClass, declared_period_s: f64) -> f64 {
+    declared_period_s * (declared.dimensionless_speed() / class.dimensionless_speed()).sqrt()
+}
+
+/// The reference for [`wearer_stride_period`]: the paper's treadmill gait,
+/// 2 km/h (VerySlow) at 1.4 s per stride, for a 1.75 m adult.
+pub const REFERENCE_STRIDE: (SpeedClass, f64, f64) = (SpeedClass::VerySlow, 1.4, 1.75);
+
+/// A wearer's stride period at a speed class [s]: [`REFERENCE_STRIDE`]
+/// carried to the class by [`stride_period`], and to the wearer's height by
+/// dynamic similarity (at one Froude number v²/(gL), and so one dimensionless
+/// speed class, times scale as √(L/g): R. McN. Alexander, Physiol. Rev. 69,
+/// 1989), the leg length L a fixed fraction of height (Winter 2009, Fig. 4.1).
+pub fn wearer_stride_period(class: SpeedClass, height_m: f64) -> f64 {
+    let (reference, period_s, height) = REFERENCE_STRIDE;
+    stride_period(class, reference, period_s) * (height_m / height).sqrt()
+}
+
 /// Segment parameters of a wearer from body mass and height (D. A. Winter,
 /// *Biomechanics and Motor Control of Human Movement*, 4th ed., 2009,
 /// Table 4.1 and Fig. 4.1): thigh length 0.245 H; "leg and foot" (the part
