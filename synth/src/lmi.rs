@@ -165,7 +165,7 @@ fn balance(closed: &[Mat], unc: Option<&[ClosedLoopUncertainty]>, b: &Balance) -
 
 /// The certificate block of mode `a` for given `P_b` and multipliers `τ_a`.
 ///
-/// The robust block is the Schur complement of DESIGN.md's 3×3-block LMI
+/// The robust block is the Schur complement of the 3×3-block LMI (docs/design.md)
 /// with respect to its middle block Ψ_a (which is positive definite whenever
 /// every P_b is), with one multiplier per block of Δ, `T_a = diag(τ_aj I)`
 /// (the S-procedure for a block-diagonal Δ: each block's own
@@ -199,7 +199,7 @@ fn block(a_cl: &Mat, psi: &Mat, p_a: &Mat, unc: Option<(&ClosedLoopUncertainty, 
     }
 }
 
-/// DESIGN.md's 3×3-block form of the robust LMI, in which the uncertainty
+/// The 3×3-block form of the robust LMI (docs/design.md), in which the uncertainty
 /// scale enters linearly (used by [`certified_scale`]).
 fn block3(a_cl: &Mat, psi: &Mat, p_a: &Mat, unc: Option<(&ClosedLoopUncertainty, &[f64])>) -> Mat {
     match unc {
@@ -236,7 +236,7 @@ fn psi_of(p: &[Mat], chain: &Mat, a: usize) -> Mat {
 }
 
 /// The two equivalent forms of the robust block: the Schur complement
-/// ([`block`], smaller) and DESIGN.md's 3×3 form ([`block3`]).
+/// ([`block`], smaller) and the 3×3 form of docs/design.md ([`block3`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Form {
     Schur,

@@ -15,7 +15,7 @@
 //! ```
 //!
 //! These are the coupled Lyapunov inequalities of a Markov jump linear
-//! system (DESIGN.md, mean-square stability; Costa, Fragoso & Marques,
+//! system (docs/design.md, the proofs; Costa, Fragoso & Marques,
 //! *Discrete-Time Markov Jump Linear Systems*, 2005, ch. 3): they hold if
 //! and only if the closed loop is mean-square stable. `F̂ = T⁻¹ F T`, `Ĝ = T⁻¹ G`
 //! with `(F, G)` the exact zero-order-hold model of the states the regulator
