@@ -376,7 +376,7 @@ const ANKLE_VERYFAST: Curve = Curve {
 /// as `sqrt(v_declared / v)` with the classes' dimensionless speeds
 /// (Schwartz 2008). From 1.4 s at VerySlow: 1.08, 0.89, 0.78, 0.70 s.
 pub fn stride_period(class: SpeedClass, declared: SpeedClass, declared_period_s: f64) -> f64 {
-    declared_period_s * (declared.dimensionless_speed() / class.dimensionless_speed()).sqrt()
+    declared_period_s * libm::sqrt(declared.dimensionless_speed() / class.dimensionless_speed())
 }
 
 /// The reference for [`wearer_stride_period`]: the paper's treadmill gait,
@@ -390,7 +390,7 @@ pub const REFERENCE_STRIDE: (SpeedClass, f64, f64) = (SpeedClass::VerySlow, 1.4,
 /// 1989), the leg length L a fixed fraction of height (Winter 2009, Fig. 4.1).
 pub fn wearer_stride_period(class: SpeedClass, height_m: f64) -> f64 {
     let (reference, period_s, height) = REFERENCE_STRIDE;
-    stride_period(class, reference, period_s) * (height_m / height).sqrt()
+    stride_period(class, reference, period_s) * libm::sqrt(height_m / height)
 }
 
 /// Segment parameters of a wearer from body mass and height (D. A. Winter,
