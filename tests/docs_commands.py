@@ -118,8 +118,9 @@ def main():
                     end = next((k for k in range(start + 1, len(words)) if words[k] in ("&&", ";", "|", ">", "2>")), len(words))
                     commands += 1
                     failures += [f"{where}: {p}" for p in check_command(words[start:end], helps)]
+            # cargo's own --example / --bench (exo-lab has a --bench flag of its own).
             for k, w in enumerate(words):
-                if w in ("--example", "--bench") and k + 1 < len(words):
+                if w in ("--example", "--bench") and k + 1 < len(words) and "cargo" in words[:k]:
                     name = words[k + 1]
                     kind = "examples" if w == "--example" else "benches"
                     if not glob.glob(os.path.join(ROOT, "*", kind, name + ".rs")) and not glob.glob(os.path.join(ROOT, "*", kind, name, "main.rs")):

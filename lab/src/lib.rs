@@ -11,6 +11,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod analyze;
+pub mod identify;
 pub mod plots;
 pub mod replay;
 pub mod scenarios;

@@ -6,7 +6,7 @@
 //! unreadable files or usage, 3 a solver failure (no verdict).
 
 use clap::{Parser, Subcommand};
-use exo_lab::{analyze, plots, replay, simulate};
+use exo_lab::{analyze, identify, plots, replay, simulate};
 use exo_runtime::CheckedGains;
 use exo_synth::cli::{input, load_subject, read_artifact, Failure, Output};
 use std::path::{Path, PathBuf};
@@ -23,7 +23,7 @@ logs), replays recorded IMU trials through the runtime's estimator and gait dete
 the detector's thresholds. A subject file \
 (.toml) is compiled and proved first, as `exo-synth build` would; an artifact (.gains) is read as \
 the runtime would.",
-    after_help = "Examples:\n  exo-lab simulate gains/paper.toml                  # Table II per controller\n  exo-lab simulate gains/paper.toml --subjects 20    # Monte Carlo over 20 simulated subjects\n  exo-lab simulate gains/paper.gains --faults        # the fault campaign\n  exo-lab report gains/paper.toml --out target/report\n  exo-lab analyze run.mcap --out target/run         # a recorded run: table, stops, events, figures\n  exo-lab replay trial.csv --artifact gains/paper.gains -o out.csv\n  exo-lab calibrate-gait walk.csv --artifact gains/paper.gains"
+    after_help = "Examples:\n  exo-lab simulate gains/paper.toml                  # Table II per controller\n  exo-lab simulate gains/paper.toml --subjects 20    # Monte Carlo over 20 simulated subjects\n  exo-lab simulate gains/paper.gains --faults        # the fault campaign\n  exo-lab report gains/paper.toml --out target/report\n  exo-lab analyze run.mcap --out target/run         # a recorded run: table, stops, events, figures\n  exo-lab simulate gains/paper-physical.gains --bench --mcap bench.mcap\n  exo-lab identify bench.mcap -o my-robot.toml       # the robot and drive fitted to a bench recording\n  exo-lab replay trial.csv --artifact gains/paper.gains -o out.csv\n  exo-lab calibrate-gait walk.csv --artifact gains/paper.gains"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -70,6 +70,37 @@ enum Command {
         /// after transitions and the learnt terms after a stop.
         #[arg(long, value_parser = scenario_names(), conflicts_with_all = ["faults", "tune_pid"])]
         scenario: Option<String>,
+        /// Record the bench procedure of FILE's robot instead, with no person
+        /// attached, to --mcap (required): the cuff bolted to the bench through
+        /// the F/T while velocity ramps wind the spring, then the link free
+        /// under a chirp and steps of the velocity command, through the real
+        /// drive model with the sensors' noise. `exo-lab identify` fits the
+        /// robot to it. Prints the world's true values.
+        #[arg(long, requires = "mcap", conflicts_with_all = ["faults", "tune_pid", "scenario"])]
+        bench: bool,
+    },
+    /// Fit the robot and drive to a bench recording (`simulate --bench`, or
+    /// the same channels from a real bench): K_s from the blocked stage; J_r,
+    /// B_r, the link's Coulomb friction and weight moment, J_w and the
+    /// motor's friction from the free stage; the velocity loop's first-order
+    /// bandwidth and the command's delay. Each with a 95 % interval. Refuses a
+    /// recording whose drive saturated, whose stages are missing, or whose
+    /// link does not move as one body on the spring.
+    Identify {
+        /// The bench recording (MCAP with /bench/setup and /bench).
+        recording: PathBuf,
+        /// Write a robot file ([robot] and [actuator], with provenance) for
+        /// `exo-synth new --robot`. Never overwrites.
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+        /// The link's mass, weighed [kg]: splits the identified m_r d_r.
+        #[arg(long)]
+        link_mass: Option<f64>,
+        /// Print one JSON object: `robot.{k_s, j_r, b_r, j_w, m_r_d_r, coulomb_r_nm,
+        /// motor_friction_nm}` and `actuator.{velocity_loop_bandwidth_hz}` as
+        /// `{value, ci95}`, `actuator.command_delay_ticks`, and the fits.
+        #[arg(long)]
+        json: bool,
     },
     /// Run `simulate` and write a folder a person can open: README.md with the
     /// tables, report.json, the time course of each controller (torques, the
@@ -485,6 +516,105 @@ fn cmd_report(file: &Path, dir: &Path, sim: &SimArgs, window: f64, out: &mut Out
     Ok(no_data_status(&r))
 }
 
+fn cmd_bench(file: &Path, sim: &SimArgs, out: &mut Output) -> Result<u8, Failure> {
+    let Some(path) = sim.mcap.as_deref() else { return Err(input("--bench needs --mcap FILE")) };
+    let g = read_artifact(file)?.gains;
+    let world = exo_sim::world::Subject::nominal(&g);
+    let sensors = if sim.ideal_sensors { exo_sim::sensors::SensorConfig::ideal() } else { exo_sim::sensors::SensorConfig::typical() };
+    let o = exo_sim::bench::BenchOptions {
+        sensors,
+        ts_s: g.ts_s as f64,
+        delay_ticks: sim.delay_ticks.unwrap_or(g.actuator.command_delay_ticks) as usize,
+        max_tau_r_nm: g.limits.max_tau_r_nm as f64,
+        max_motor_velocity_rad_s: g.limits.max_motor_velocity_rad_s as f64,
+        seed: sim.seed,
+        person_attached: false,
+    };
+    let (samples, t) = exo_sim::bench::run(&world, &o);
+    let setup = identify::Setup {
+        ts_s: o.ts_s,
+        robot: g.robot,
+        actuator: g.actuator.clone(),
+        max_tau_r_nm: o.max_tau_r_nm,
+        max_motor_velocity_rad_s: o.max_motor_velocity_rad_s,
+    };
+    let rows: Vec<identify::Row> = samples.iter().map(identify::Row::from).collect();
+    let bytes = identify::write_mcap(&setup, &rows).map_err(|e| input(format!("{}: cannot write MCAP: {e}", path.display())))?;
+    std::fs::write(path, bytes).map_err(|e| input(format!("{}: cannot write: {e}", path.display())))?;
+    out.line(&format!(
+        "wrote {}: the bench procedure ({:.0} s, {} ticks) on {}'s robot. The world's values: j_r = {}, b_r = {}, k_s = {}, j_w = {}, m_r d_r = {} kg m, the drive a PI velocity loop tuned for {} Hz, {} tick(s) of command delay",
+        path.display(),
+        exo_sim::bench::duration_s(),
+        rows.len(),
+        g.subject.as_str(),
+        t.j_r,
+        t.b_r,
+        t.k_s,
+        t.j_w,
+        t.m_r_d_r,
+        t.loop_bandwidth_hz,
+        t.delay_ticks
+    ));
+    Ok(0)
+}
+
+fn cmd_identify(
+    recording: &Path,
+    robot_out: Option<&Path>,
+    link_mass: Option<f64>,
+    as_json: bool,
+    out: &mut Output,
+) -> Result<u8, Failure> {
+    let bytes = std::fs::read(recording).map_err(|e| input(format!("{}: cannot read: {e}", recording.display())))?;
+    let (setup, rows) = identify::read_mcap(&bytes).map_err(|e| input(format!("{}: {e}", recording.display())))?;
+    // A refusal is the recording's verdict (exit 1), as a proof's is the design's.
+    let id = match identify::identify(&setup, &rows) {
+        Ok(id) => id,
+        Err(e) => {
+            eprintln!("error: {}: refused: {e}", recording.display());
+            return Ok(1);
+        }
+    };
+    if let Some(path) = robot_out {
+        use sha2::Digest as _;
+        let sha: String = sha2::Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+        let date = identify::today();
+        let text = identify::robot_file(
+            &setup,
+            &id,
+            &identify::Provenance { recording: &recording.display().to_string(), sha256: &sha, date: &date },
+            link_mass,
+        )
+        .map_err(input)?;
+        let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(path).map_err(|e| {
+            input(if e.kind() == std::io::ErrorKind::AlreadyExists {
+                format!("{}: exists; identify never overwrites", path.display())
+            } else {
+                format!("{}: cannot create: {e}", path.display())
+            })
+        })?;
+        std::io::Write::write_all(&mut f, text.as_bytes()).map_err(|e| input(format!("{}: cannot write: {e}", path.display())))?;
+        if !as_json {
+            eprintln!("wrote {}; next: exo-synth new --robot {} …", path.display(), path.display());
+        }
+    }
+    if as_json {
+        let v = serde_json::json!({
+            "robot": {
+                "k_s": id.k_s, "j_r": id.j_r, "b_r": id.b_r, "j_w": id.j_w, "m_r_d_r": id.m_r_d_r,
+                "coulomb_r_nm": id.coulomb_r_nm, "motor_friction_nm": id.motor_friction_nm, "ft_offset_nm": id.ft_offset_nm,
+            },
+            "actuator": { "velocity_loop_bandwidth_hz": id.velocity_loop_bandwidth_hz, "command_delay_ticks": id.command_delay_ticks },
+            "delay_residuals": id.delay_residuals,
+            "fits": id.fits,
+        });
+        out.text(&(json(&v)? + "\n"));
+    } else {
+        out.text(&identify::render(&id, &recording.display().to_string()));
+    }
+    Ok(0)
+}
+
 fn cmd_analyze(run: &Path, dir: Option<&Path>, as_json: bool, out: &mut Output) -> Result<u8, Failure> {
     let bytes = std::fs::read(run).map_err(|e| input(format!("{}: cannot read: {e}", run.display())))?;
     let rec = analyze::read(&bytes).map_err(|e| input(format!("{}: {e}", run.display())))?;
@@ -571,8 +701,12 @@ fn cmd_calibrate_gait(
 
 fn run(cli: Cli, out: &mut Output) -> Result<u8, Failure> {
     match cli.command {
+        Command::Simulate { file, sim, bench: true, .. } => cmd_bench(&file, &sim, out),
         Command::Simulate { file, sim, scenario: Some(name), json, .. } => cmd_scenario(&file, &sim, &name, json, out),
-        Command::Simulate { file, sim, tune_pid, faults, json, scenario: None } => cmd_simulate(&file, &sim, tune_pid, faults, json, out),
+        Command::Simulate { file, sim, tune_pid, faults, json, scenario: None, .. } => {
+            cmd_simulate(&file, &sim, tune_pid, faults, json, out)
+        }
+        Command::Identify { recording, out: path, link_mass, json } => cmd_identify(&recording, path.as_deref(), link_mass, json, out),
         Command::Report { file, out: dir, sim, scenario: Some(name), .. } => cmd_scenario_report(&file, &dir, &sim, &name, out),
         Command::Report { file, out: dir, sim, window, scenario: None } => cmd_report(&file, &dir, &sim, window, out),
         Command::Analyze { run, out: dir, json } => cmd_analyze(&run, dir.as_deref(), json, out),

@@ -192,3 +192,28 @@ fn a_scenario_report_writes_the_table_and_the_worst_transition_it_names() {
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
     assert_eq!(json["subjects"], 2);
 }
+
+#[test]
+fn a_bench_recording_identifies_the_robot_into_a_robot_file() {
+    let dir = tempdir("identify");
+    let (mcap, robot) = (dir.join("bench.mcap"), dir.join("robot.toml"));
+    let artifact = root().join("gains/paper-physical.gains");
+    let o = lab(&["simulate", artifact.to_str().unwrap(), "--bench", "--mcap", mcap.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = lab(&["identify", mcap.to_str().unwrap(), "--json", "-o", robot.to_str().unwrap(), "--link-mass", "4"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let k_s = v["robot"]["k_s"]["value"].as_f64().unwrap();
+    assert!((k_s - 105.0).abs() < 0.05 * 105.0, "{k_s}");
+    let file: toml::Table = std::fs::read_to_string(&robot).unwrap().parse().unwrap();
+    assert!(file["robot"]["j_r"].as_float().is_some() && file["actuator"]["motor"].as_str().is_some());
+    // Never over an existing file; a file that is not a bench recording is refused by name.
+    let o = lab(&["identify", mcap.to_str().unwrap(), "-o", robot.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let run = dir.join("run.mcap");
+    let o = lab(&["simulate", artifact.to_str().unwrap(), "--seconds", "2", "--mcap", run.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = lab(&["identify", run.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o).contains("not a bench recording"), "{}", text(&o));
+}

@@ -15,6 +15,7 @@
 //! - [`faults`]: faults injected into it (the fault campaign);
 //! - [`metrics`]: Table II's per-phase statistics and the other figures.
 
+pub mod bench;
 pub mod bus;
 pub mod epos;
 pub mod experiment;

@@ -180,6 +180,15 @@ impl Physics {
         hanging_torque(self.m_h, self.d_h, self.j_h, self.thigh_length, thigh, phi)
     }
 
+    /// The motor current the drive pushes [A] (0 for the paper's torque-proportional drive,
+    /// which has no current): what a drive reports as its actual current.
+    pub fn motor_current(&self, drive: &Drive, s: &State, u: &Input) -> f64 {
+        match drive {
+            Drive::TorqueProportional { .. } => 0.0,
+            Drive::VelocityLoop(m) => m.torque(s, u, self.n_r * s.dphi_w).0 / m.k_t,
+        }
+    }
+
     /// The wheel's acceleration and the drive integral's rate.
     fn wheel(&self, drive: &Drive, s: &State, u: &Input) -> (f64, f64) {
         let tau_r = self.spring_torque(s);
