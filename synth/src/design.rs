@@ -519,15 +519,31 @@ fn destabilising_perturbation(syn: &Synthesis, k: &[Mat]) -> Option<(&'static st
 /// The robust certificate of gains `k`; on a solver failure, refused with
 /// evidence when a perturbation in the set destabilises the loop.
 fn robust_proof(syn: &Synthesis, k: &[Mat], scale: &lmi::Balance, proof: &'static str) -> Result<lmi::Certificate, DesignError> {
-    syn.robust_certificate(k, scale).map_err(|e| match destabilising_perturbation(syn, k) {
-        Some((delta, radius)) if e.is_solver_failure() => DesignError::Proof {
-            proof,
-            mode: None,
-            detail: format!(
-                "no robust certificate can exist: with the constant perturbation {delta} in every mode (inside ‖Δ‖ ≤ 1) the closed loop's second-moment spectral radius is {radius:.6} ≥ 1 (evidence found by the compiler, since the SDP alone gave none: {e})"
-            ),
-        },
-        _ => proof_error(proof, &syn.mode_names(), e),
+    syn.robust_certificate(k, scale).map_err(|e| {
+        let mut err = match destabilising_perturbation(syn, k) {
+            Some((delta, radius)) if e.is_solver_failure() => DesignError::Proof {
+                proof,
+                mode: None,
+                detail: format!(
+                    "no robust certificate can exist: with the constant perturbation {delta} in every mode (inside ‖Δ‖ ≤ 1) the closed loop's second-moment spectral radius is {radius:.6} ≥ 1 (evidence found by the compiler, since the SDP alone gave none: {e})"
+                ),
+            },
+            _ => proof_error(proof, &syn.mode_names(), e),
+        };
+        // How far the design is from a certificate, so the user knows whether
+        // to narrow a range or change a weight.
+        if let (DesignError::Proof { detail, .. } | DesignError::NoVerdict { detail, .. }, Some(unc)) = (&mut err, syn.closed_uncertainty(k)) {
+            let names = syn.mode_names();
+            *detail += &match lmi::largest_certified_scale(&syn.closed_loops(k), &syn.chain, &unc, scale, 1e-3) {
+                Some((gamma, mode)) => format!(
+                    ". The design is certified up to {:.1} % of the stated uncertainty{}: narrow the uncertainty ranges or change the weights",
+                    100.0 * gamma,
+                    mode.and_then(|m| names.get(m)).map_or(String::new(), |m| format!(" (mode {m} binds beyond it)"))
+                ),
+                None => ". Not even the nominal loop has a certificate".to_string(),
+            };
+        }
+        err
     })
 }
 

@@ -85,11 +85,22 @@ impl fmt::Display for Error {
         let list = |attempts: &[Attempt]| attempts.iter().map(|a| a.to_string()).collect::<Vec<_>>().join("; ");
         match self {
             Error::Infeasible { evidence, attempts, .. } => write!(f, "no certificate exists: {evidence} [{}]", list(attempts)),
-            Error::SolverFailure { attempts } => write!(
-                f,
-                "the SDP solver failed in every strategy and gives no verdict either way (a solver failure, not evidence against the design) [{}]",
-                list(attempts)
-            ),
+            Error::SolverFailure { attempts } => {
+                match attempts.iter().filter_map(|a| a.dual_bound).filter(DualBound::borderline).min_by(|x, y| x.bound.total_cmp(&y.bound)) {
+                    Some(d) => write!(
+                        f,
+                        "no verdict, borderline: a dual point bounds every certificate's strictness by {:.3e}, below 0 but within its own accuracy {:.1e}, and no strategy found a certificate [{}]",
+                        d.bound,
+                        d.accuracy,
+                        list(attempts)
+                    ),
+                    None => write!(
+                        f,
+                        "the SDP solver failed in every strategy and gives no verdict either way (a solver failure, not evidence against the design) [{}]",
+                        list(attempts)
+                    ),
+                }
+            }
             Error::Setup(s) => write!(f, "the SDP solver could not be set up: {s}"),
         }
     }
@@ -296,8 +307,30 @@ pub struct Attempt {
     pub verified_margin: f64,
     pub tightest_mode: Option<usize>,
     /// An upper bound on the best strictness any certificate can reach,
-    /// from a verified dual point (weak duality), when the dual checks.
-    pub dual_bound: Option<f64>,
+    /// from the solver's dual point (weak duality), and how far the dual
+    /// point's own residual and cone violation can move it (see
+    /// [`dual_accuracy`]): every certificate's strictness is at most
+    /// `bound + accuracy`.
+    pub dual_bound: Option<DualBound>,
+}
+
+/// A weak-duality bound and its accuracy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DualBound {
+    pub bound: f64,
+    pub accuracy: f64,
+}
+
+impl DualBound {
+    /// No certificate can exist: the bound stays below 0 with its accuracy.
+    pub fn conclusive(&self) -> bool {
+        self.bound + self.accuracy < 0.0
+    }
+
+    /// Below 0, but not by more than the dual point's accuracy: no verdict.
+    pub fn borderline(&self) -> bool {
+        self.bound < 0.0 && !self.conclusive()
+    }
 }
 
 impl fmt::Display for Attempt {
@@ -306,8 +339,8 @@ impl fmt::Display for Attempt {
         if self.verified_margin.is_finite() {
             write!(f, ", point checks to {:.3e}", self.verified_margin)?;
         }
-        if let Some(b) = self.dual_bound {
-            write!(f, ", dual bound {b:.3e}")?;
+        if let Some(d) = self.dual_bound {
+            write!(f, ", dual bound {:.3e} ± {:.1e}", d.bound, d.accuracy)?;
         }
         Ok(())
     }
@@ -335,9 +368,9 @@ pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]
         match attempt(closed, chain, unc, coordinates, &strategy) {
             Ok(Ok(cert)) => return Ok(Certificate { p: cert.p.iter().map(|p| coordinates.to_original(p)).collect(), ..cert }),
             Ok(Err(a)) => {
-                // A verified dual bound below zero settles it: no other
-                // strategy can find what does not exist.
-                let conclusive = a.dual_bound.is_some_and(|b| b < -DUAL_EVIDENCE);
+                // A dual bound below zero with its accuracy settles it: no
+                // other strategy can find what does not exist.
+                let conclusive = a.dual_bound.is_some_and(|d| d.conclusive());
                 attempts.push(a);
                 if conclusive {
                     break;
@@ -349,14 +382,14 @@ pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]
     // Evidence: a dual bound below zero from any strategy (the tightest);
     // without uncertainty, a second-moment radius ≥ 1 (the coupled Lyapunov
     // inequalities are feasible exactly when it is below 1).
-    let bound = attempts.iter().filter_map(|a| a.dual_bound).fold(f64::INFINITY, f64::min);
+    let evidence = attempts.iter().filter_map(|a| a.dual_bound).filter(DualBound::conclusive).min_by(|x, y| x.bound.total_cmp(&y.bound));
     let mode = attempts
         .iter()
         .filter(|a| a.verified_margin.is_finite())
         .min_by(|a, b| a.verified_margin.total_cmp(&b.verified_margin))
         .and_then(|a| a.tightest_mode);
-    if bound < -DUAL_EVIDENCE {
-        return Err(Error::Infeasible { evidence: Evidence::DualBound(bound), mode, attempts });
+    if let Some(d) = evidence {
+        return Err(Error::Infeasible { evidence: Evidence::DualBound(d), mode, attempts });
     }
     if unc.is_none() {
         let radius = spectral::mss_radius(closed, chain);
@@ -370,8 +403,8 @@ pub fn certify(closed: &[Mat], chain: &Mat, unc: Option<&[ClosedLoopUncertainty]
 /// Why no certificate can exist.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Evidence {
-    /// A verified dual point bounds every certificate's strictness by this (< 0).
-    DualBound(f64),
+    /// A dual point bounds every certificate's strictness by this, below 0 with its accuracy.
+    DualBound(DualBound),
     /// The second-moment spectral radius of the loop (≥ 1).
     Radius(f64),
 }
@@ -379,20 +412,39 @@ pub enum Evidence {
 impl fmt::Display for Evidence {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Evidence::DualBound(b) => {
-                write!(f, "a verified dual point bounds every certificate's strictness by {b:.3e} < 0 (weak duality)")
-            }
+            Evidence::DualBound(d) => write!(
+                f,
+                "a dual point bounds every certificate's strictness by {:.3e}, below 0 by more than the point's own accuracy {:.1e} (weak duality)",
+                d.bound, d.accuracy
+            ),
             Evidence::Radius(r) => write!(f, "the loop's second-moment spectral radius is {r:.6} ≥ 1 (not mean-square stable)"),
         }
     }
 }
 
-/// A dual bound below −this is evidence that no certificate exists (the
-/// strictness of a certificate is an eigenvalue in balanced coordinates
-/// near the identity, so 1e-7 is far below any certificate that holds).
-const DUAL_EVIDENCE: f64 = 1e-7;
-/// A dual point counts as feasible within this relative residual and cone margin.
-const DUAL_TOLERANCE: f64 = 1e-7;
+/// A dual point whose residual or cone violation exceeds this (relative to
+/// its size) is not used at all.
+const DUAL_TOLERANCE: f64 = 1e-4;
+
+/// How far a dual point's inexactness can move its weak-duality bound.
+///
+/// With the primal `min qᵀx` s.t. `Ax + s = b`, `s ∈ K` (here `q = −e_t`,
+/// the strictness `t` maximised) and a dual point `z` with residual
+/// `r = Aᵀz + q`: for every feasible x, `t = −qᵀx = bᵀz − zᵀs − rᵀx`, so
+/// `t ≤ bᵀz + |rᵀx| + max(0, −λ_min(z)) tr s`. A certificate has `t ≥ 0`,
+/// and then the problem bounds every variable (`bounds`: the trace
+/// constraint bounds each P_a entry, and with `t ≥ 0` each block's
+/// top-left entry bounds its multipliers) and each block's trace
+/// (`slack_traces`). So `bound + accuracy < 0` proves that no certificate
+/// exists, however inexact the solver, and a bound below 0 by less is
+/// borderline: no verdict. The rounding of the residual's own computation
+/// is covered by a relative 1e-13 of the dual point's size.
+fn dual_accuracy(residual: &[f64], z_scale: f64, cone_margin: f64, bounds: &[f64], slack_traces: &[f64]) -> f64 {
+    let rounding = 1e-13 * z_scale;
+    let linear: f64 = residual.iter().zip(bounds).map(|(r, b)| (r.abs() + rounding) * b).sum();
+    let cone = (-cone_margin).max(0.0) * slack_traces.iter().sum::<f64>();
+    linear + cone
+}
 
 /// One strategy: the certificate in the strategy's coordinates, or the
 /// attempt that did not give one; `Err` when the solver cannot be set up.
@@ -470,12 +522,33 @@ fn attempt(
     q[t_var] = -1.0;
     let solution = sdp.solve(&q, &strategy.options)?;
 
-    // Weak duality: t ≤ bᵀz for every feasible point when z is dual
-    // feasible (checked here, not taken from the solver).
-    let dual_bound = (solution.z.len() == sdp.rows()).then(|| {
+    // Weak duality: t ≤ bᵀz + accuracy for every certificate (checked
+    // here, not taken from the solver; see `dual_accuracy`).
+    let dual_bound = (solution.z.len() == sdp.rows() && solution.z.iter().all(|v| v.is_finite())).then(|| {
         let (residual, objective) = sdp.dual_check(&q, &solution.z);
         let scale = solution.z.iter().fold(1.0f64, |m, v| m.max(v.abs()));
-        (residual <= DUAL_TOLERANCE * scale && sdp.dual_cone_margin(&solution.z) >= -DUAL_TOLERANCE * scale).then_some(objective)
+        let margin = sdp.dual_cone_margin(&solution.z);
+        let worst = residual.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        // Variable bounds for t ≥ 0: |P_a,ij| ≤ Σ tr P = modes·n; τ_aj ‖E_aj‖²_F ≤ tr P_a; t ≤ 1.
+        let p_bound = (modes * n) as f64;
+        let mut bounds = vec![p_bound; nvars];
+        let mut slack_traces = vec![0.0; modes];
+        for a in 0..modes {
+            let mut tau_trace = 0.0;
+            for j in 0..blocks[a] {
+                let u = &u_bal.expect("blocks only with uncertainty")[a];
+                let start: usize = u.blocks[..j].iter().sum();
+                let e2: f64 = (start..start + u.blocks[j]).map(|r| (0..n).map(|c| u.e[(r, c)].powi(2)).sum::<f64>()).sum();
+                let tau_max = if e2 > 0.0 { p_bound / e2 } else { f64::INFINITY };
+                bounds[tau_var(a, j)] = tau_max;
+                tau_trace += tau_max * u.blocks[j] as f64;
+            }
+            // Each block's trace: at most tr P_a + tr Ψ_a + tr T_a.
+            slack_traces[a] = 2.0 * p_bound + tau_trace;
+        }
+        bounds[t_var] = 1.0;
+        (worst <= DUAL_TOLERANCE * scale && margin >= -DUAL_TOLERANCE * scale)
+            .then(|| DualBound { bound: objective, accuracy: dual_accuracy(&residual, scale, margin, &bounds, &slack_traces) })
     });
     let mut failed = Attempt {
         strategy: strategy.name,
@@ -649,6 +722,36 @@ pub fn certified_scale(cert: &Certificate, closed: &[Mat], chain: &Mat, unc: &[C
     gamma
 }
 
+/// For a design the robust certificate refuses: the largest share γ of the
+/// stated uncertainty (H scaled by γ) that still has a certificate, to
+/// `precision`, and the mode whose block is tightest there (it binds beyond). `None` when
+/// not even the nominal loop (γ = 0) has one. Bisection: each step one
+/// [`certify`]; a step without a verdict counts as no certificate, so γ is
+/// a certified lower bound.
+pub fn largest_certified_scale(
+    closed: &[Mat],
+    chain: &Mat,
+    unc: &[ClosedLoopUncertainty],
+    balance_by: &Balance,
+    precision: f64,
+) -> Option<(f64, Option<usize>)> {
+    let scaled = |g: f64| -> Vec<ClosedLoopUncertainty> {
+        unc.iter().map(|u| ClosedLoopUncertainty { h: u.h.scale(g), e: u.e.clone(), blocks: u.blocks.clone() }).collect()
+    };
+    let holds = |g: f64| certify(closed, chain, Some(&scaled(g)), balance_by);
+    let mut binding = holds(0.0).ok()?.tightest_mode;
+    let (mut lo, mut hi) = (0.0, 1.0);
+    while hi - lo > precision {
+        let mid = 0.5 * (lo + hi);
+        match holds(mid) {
+            // The tightest mode of the largest certified scale binds beyond it.
+            Ok(c) => (lo, binding) = (mid, c.tightest_mode),
+            Err(_) => hi = mid,
+        }
+    }
+    Some((lo, Some(binding)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -757,10 +860,62 @@ mod tests {
             let u = [ClosedLoopUncertainty { h: Mat::diag(&[gamma]), e: Mat::diag(&[1.0]), blocks: vec![1] }];
             match certify(&a, &chain, Some(&u), &Balance::identity(1)) {
                 Ok(c) => assert!(ok && c.margin > 0.0, "γ = {gamma} certified"),
-                Err(Error::Infeasible { evidence: Evidence::DualBound(b), .. }) => assert!(!ok && b < 0.0, "γ = {gamma}"),
+                Err(Error::Infeasible { evidence: Evidence::DualBound(d), .. }) => assert!(!ok && d.conclusive(), "γ = {gamma}"),
                 Err(e) => panic!("γ = {gamma}: {e}"),
             }
         }
+    }
+
+    #[test]
+    fn near_the_boundary_the_verdict_is_right_or_borderline_and_away_from_it_there_is_one() {
+        // Two modes x⁺ = (a_θ + δ_θ) x, |δ_θ| ≤ γ, any chain: the worst constant
+        // perturbation is +γ in both, and with a_θ ≥ 0 the loop is robustly
+        // mean-square stable iff the radius of the chain with a_θ + γ is < 1
+        // (scalar modes: the S-procedure is exact). γ* solves radius = 1.
+        let chain = Mat::from_rows(&[&[0.7, 0.3], &[0.4, 0.6]]);
+        let (a1, a2) = (0.5, 0.8);
+        let radius = |g: f64| spectral::mss_radius(&[Mat::diag(&[a1 + g]), Mat::diag(&[a2 + g])], &chain);
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if radius(mid) < 1.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let star = 0.5 * (lo + hi);
+        let closed = [Mat::diag(&[a1]), Mat::diag(&[a2])];
+        let mut borderline = 0;
+        for k in 1..=9 {
+            let d = 10f64.powi(-k);
+            for gamma in [star - d, star + d] {
+                let u: Vec<ClosedLoopUncertainty> =
+                    (0..2).map(|_| ClosedLoopUncertainty { h: Mat::diag(&[gamma]), e: Mat::diag(&[1.0]), blocks: vec![1] }).collect();
+                match certify(&closed, &chain, Some(&u), &Balance::identity(1)) {
+                    Ok(_) => assert!(gamma < star, "certified at γ* + {d:e}"),
+                    Err(Error::Infeasible { evidence: Evidence::DualBound(b), .. }) => {
+                        assert!(gamma > star && b.conclusive(), "refused at γ* − {d:e}")
+                    }
+                    Err(e) => {
+                        assert!(d < 1e-5, "no verdict {d:e} from the boundary: {e}");
+                        borderline += 1;
+                    }
+                }
+            }
+        }
+        assert!(borderline < 18, "some verdicts near the boundary");
+    }
+
+    #[test]
+    fn a_refusal_knows_how_much_of_the_uncertainty_it_certifies() {
+        // x⁺ = (0.6 + δ) x with |δ| ≤ 0.8: certified up to γ = 0.4 / 0.8 = 0.5.
+        let u = [ClosedLoopUncertainty { h: Mat::diag(&[0.8]), e: Mat::diag(&[1.0]), blocks: vec![1] }];
+        let (gamma, mode) = largest_certified_scale(&[Mat::diag(&[0.6])], &Mat::identity(1), &u, &Balance::identity(1), 1e-4).unwrap();
+        assert!((gamma - 0.5).abs() < 1e-3, "γ = {gamma}");
+        assert_eq!(mode, Some(0));
+        // An unstable nominal loop certifies nothing.
+        assert!(largest_certified_scale(&[Mat::diag(&[1.1])], &Mat::identity(1), &u, &Balance::identity(1), 1e-4).is_none());
     }
 
     #[test]

@@ -157,17 +157,16 @@ impl Sdp {
         Ok(Solution { status, x: solver.solution.x.clone(), z: solver.solution.z.clone(), iterations: solver.info.iterations })
     }
 
-    /// The dual residual `‖Aᵀz + q‖∞` of a dual point `z`, and its objective
-    /// `bᵀz`, which bounds the primal minimum of `qᵀx` from below by
-    /// `−bᵀz` when `z` is dual feasible (weak duality).
-    pub fn dual_check(&self, q: &[f64], z: &[f64]) -> (f64, f64) {
+    /// The dual residual `Aᵀz + q` of a dual point `z` (per variable), and
+    /// its objective `bᵀz`, which bounds the primal minimum of `qᵀx` from
+    /// below by `−bᵀz` when `z` is dual feasible (weak duality).
+    pub fn dual_check(&self, q: &[f64], z: &[f64]) -> (Vec<f64>, f64) {
         let mut r = q.to_vec();
         for &(row, col, v) in &self.triplets {
             r[col] += v * z.get(row).copied().unwrap_or(0.0);
         }
-        let residual = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let objective: f64 = self.b.iter().zip(z).map(|(b, z)| b * z).sum();
-        (residual, objective)
+        (r, objective)
     }
 
     /// The smallest eigenvalue of the dual's PSD blocks (≥ 0 when `z` lies
