@@ -11,6 +11,7 @@
 //! carries the true phase too, and the detector's agreement with it is given.
 
 use crate::simulate::{quantiles, PAPER_MARKOVIAN};
+use crate::table::Table;
 use exo_runtime::core::gait::Phase;
 use exo_runtime::core::supervisor::Reason;
 use serde::{Deserialize, Serialize};
@@ -342,20 +343,19 @@ pub fn render(a: &Analysis, source: &str) -> String {
             num(l.tau_i_peak, 2)
         );
         out += "  τ_i per detected phase while running [Nm]; the paper's Table II (Markovian) beside\n";
-        out += &format!("  {:<6}{:>7}{:>9}{:>8}{:>8}{:>8}   {:>15}\n", "phase", "ticks", "mean", "std", "RMS", "peak", "paper mean ± std");
+        let mut t = Table::new(&["phase", "ticks", "mean", "std", "RMS", "peak", "paper mean ± std"]);
         for p in &l.phases {
-            out += &format!(
-                "  {:<6}{:>7}{:>9}{:>8}{:>8}{:>8}   {:>7.2} ± {:<5.2}\n",
-                p.phase,
-                p.ticks,
+            t.row(vec![
+                p.phase.to_string(),
+                p.ticks.to_string(),
                 num(p.tau_i_mean, 2),
                 num(p.tau_i_std, 2),
                 num(p.tau_i_rms, 2),
                 num(p.tau_i_peak, 2),
-                p.paper_tau_i[0],
-                p.paper_tau_i[1]
-            );
+                format!("{:.2} ± {:.2}", p.paper_tau_i[0], p.paper_tau_i[1]),
+            ]);
         }
+        out += &t.text("  ");
         if let Some(g) = l.phase_agreement {
             out += &format!("  detected phase = true phase in {:.1} % of the running ticks\n", 100.0 * g);
         }

@@ -16,3 +16,4 @@ pub mod plots;
 pub mod replay;
 pub mod scenarios;
 pub mod simulate;
+pub mod table;

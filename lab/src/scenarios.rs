@@ -4,6 +4,7 @@
 //! ([`exo_sim::scenario`]), with the measures of each transition.
 
 use crate::simulate::{quantiles, Entry};
+use crate::table::Table;
 use exo_runtime::CheckedGains;
 use exo_sim::experiment::{Run, Sample};
 use exo_sim::scenario::{stride_period, ScenarioName, ScenarioSetup, Transition, TransitionKind};
@@ -405,9 +406,42 @@ fn detector_line(r: &ScenarioReport) -> Option<String> {
     ))
 }
 
+/// The scenario's table: one row per controller.
+fn controller_table(r: &ScenarioReport) -> Table {
+    let f = |v: Option<f64>| v.map_or("–".to_string(), |x| format!("{x:.2}"));
+    let mut t = Table::new(&[
+        "controller",
+        "stopped",
+        "τ_i RMS",
+        "standing",
+        "steady",
+        "free",
+        "transition",
+        "steady peak",
+        "learnt",
+        "work",
+        "strides",
+    ]);
+    for (name, c) in &r.order {
+        t.row(vec![
+            name.to_string(),
+            c.stopped_subjects.to_string(),
+            f(c.tau_i_rms),
+            f(c.standing_tau_i_rms),
+            f(c.steady_tau_i_rms),
+            f(c.free_tau_i_rms),
+            f(c.transition_peak_tau_i),
+            f(c.steady_peak_tau_i),
+            f(c.learnt_after_stop_nm),
+            f(c.standing_work_j),
+            c.strides_to_steady.map_or("–".to_string(), |x| format!("{x:.1}")),
+        ]);
+    }
+    t
+}
+
 /// The scenario as a table, one row per controller.
 pub fn render(r: &ScenarioReport) -> String {
-    let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
     let mut out = format!(
         "scenario {}: {}\n{} subjects (seeds {}–{}), {} s each after a {} s standing start; speed classes the drive can follow: {}\n\n",
         r.scenario,
@@ -420,26 +454,7 @@ pub fn render(r: &ScenarioReport) -> String {
         r.followable_classes.join(", ")
     );
     out += "medians over subjects [Nm; work in J]\n";
-    out += &format!(
-        "{:<20} {:>7} {:>8} {:>8} {:>8} {:>8} {:>10} {:>9} {:>9} {:>7} {:>8}\n",
-        "controller", "stopped", "τ_i RMS", "standing", "steady", "free", "transition", "steady pk", "learnt", "work", "strides"
-    );
-    for (name, c) in &r.order {
-        out += &format!(
-            "{:<20} {:>7} {:>8} {:>8} {:>8} {:>8} {:>10} {:>9} {:>9} {:>7} {:>8}\n",
-            name,
-            c.stopped_subjects,
-            f(c.tau_i_rms),
-            f(c.standing_tau_i_rms),
-            f(c.steady_tau_i_rms),
-            f(c.free_tau_i_rms),
-            f(c.transition_peak_tau_i),
-            f(c.steady_peak_tau_i),
-            f(c.learnt_after_stop_nm),
-            f(c.standing_work_j),
-            c.strides_to_steady.map_or("-".to_string(), |x| format!("{x:.1}")),
-        );
-    }
+    out += &controller_table(r).text("");
     out += "\ncolumns: τ_i RMS over the scenario; RMS while standing, in steady gait (2 s after any transition), in free movements; \
 the largest |τ_i| within 1 s after a transition; the largest in steady gait at the fastest class walked; the learnt terms' \
 largest |share of τ_r^d| from 0.5 s after the wearer has stopped; the work of τ_i on the knee while standing; the strides \
@@ -464,7 +479,6 @@ after a start, speed change or trip until one's τ_i RMS is within 10 % of the s
 /// The scenario report folder's README: how it was made, the table, the
 /// worst transitions and stops, the figures.
 pub fn markdown(r: &ScenarioReport, source: &str, command: &str, figures: &[String]) -> String {
-    let f = |v: Option<f64>| v.map_or("–".to_string(), |x| format!("{x:.2}"));
     let mut out = format!(
         "# Scenario {}: {}\n\nFrom `{source}`, {} simulated subjects (seeds {}–{}). Regenerate with\n\n    {command}\n\n",
         r.scenario,
@@ -478,23 +492,7 @@ pub fn markdown(r: &ScenarioReport, source: &str, command: &str, figures: &[Stri
 within 1 s after a transition. Steady peak: the largest |τ_i| in steady gait at the fastest class walked. Learnt: the learnt \
 terms' largest share of τ_r desired from 0.5 s after the wearer has stopped. Strides: after a start, speed change or trip, \
 until one's τ_i RMS is within 10 % of the steady figure. A stopped subject is measured up to its stop.\n\n";
-    out += "| controller | stopped | τ_i RMS | standing | steady | free | transition | steady peak | learnt | work | strides |\n";
-    out += "|---|---|---|---|---|---|---|---|---|---|---|\n";
-    for (name, c) in &r.order {
-        out += &format!(
-            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            c.stopped_subjects,
-            f(c.tau_i_rms),
-            f(c.standing_tau_i_rms),
-            f(c.steady_tau_i_rms),
-            f(c.free_tau_i_rms),
-            f(c.transition_peak_tau_i),
-            f(c.steady_peak_tau_i),
-            f(c.learnt_after_stop_nm),
-            f(c.standing_work_j),
-            c.strides_to_steady.map_or("–".to_string(), |x| format!("{x:.1}")),
-        );
-    }
+    out += &controller_table(r).markdown();
     out += "\n";
     if let Some(line) = detector_line(r) {
         out += &format!("- {line}\n");

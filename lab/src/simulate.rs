@@ -3,6 +3,7 @@
 //! baseline, two ablations and the motor switched off, per phase as in
 //! Table II, over one or many simulated subjects.
 
+use crate::table::Table;
 use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::settings::Method;
 use exo_runtime::CheckedGains;
@@ -605,6 +606,41 @@ fn paper_column(name: &str, experiment: &str) -> Option<(&'static str, [[f64; 4]
     }
 }
 
+/// One controller's per-phase table, beside the paper's Table II when there is a column for it.
+fn phase_table(name: &str, c: &ControllerReport, experiment: &str) -> Table {
+    let paper = paper_column(name, experiment);
+    let mut header = vec!["phase", "τ_i [Nm]", "Δφ [rad]", "τ_i RMS", "τ_i peak"];
+    if paper.is_some() {
+        header.extend(["paper τ_i", "paper Δφ"]);
+    }
+    let mut t = Table::new(&header);
+    for (i, p) in c.phases.iter().enumerate() {
+        let mut row = vec![
+            p.phase.clone(),
+            format!("{:.2} ± {:.2}", p.tau_i_mean, p.tau_i_std),
+            format!("{:.3} ± {:.3}", p.dphi_mean, p.dphi_std),
+            format!("{:.2}", p.tau_i_rms),
+            format!("{:.1}", p.tau_i_peak),
+        ];
+        if let Some((_, t)) = paper.filter(|_| i < 5) {
+            row.push(format!("{:.2} ± {:.2}", t[i][2], t[i][3]));
+            row.push(format!("{:.2} ± {:.2}", t[i][0], t[i][1]));
+        }
+        t.row(row);
+    }
+    t
+}
+
+/// The delay sweep's table.
+fn delay_table(sweep: &[DelayRow]) -> Table {
+    let mut t = Table::new(&["delay [ticks]", "τ_i RMS [Nm]", "stopped"]);
+    for d in sweep {
+        let stop = d.stop.as_ref().map_or("no".to_string(), |s| format!("at {:.2} s: {}", s.t_s, s.reason));
+        t.row(vec![d.delay_ticks.to_string(), format!("{:.2}", d.tau_i_rms), stop]);
+    }
+    t
+}
+
 /// The human-readable tables, each controller beside the paper's Table II.
 pub fn render(r: &Report) -> String {
     use std::fmt::Write;
@@ -624,24 +660,11 @@ pub fn render(r: &Report) -> String {
     }
     let _ = writeln!(out, "{}", r.world.line());
     for (name, c) in &r.summaries {
-        let paper = paper_column(name, r.experiment);
         let _ = writeln!(out, "\n{name}: {}", c.about);
-        let _ = write!(out, "  phase   τ_i [Nm]        Δφ [rad]          τ_i RMS  peak");
-        if let Some((label, _)) = paper {
-            let _ = write!(out, "   | {label}: τ_i, Δφ");
+        if let Some((label, _)) = paper_column(name, r.experiment) {
+            let _ = writeln!(out, "  (the paper's columns: {label}, Table II)");
         }
-        let _ = writeln!(out);
-        for (i, p) in c.phases.iter().enumerate() {
-            let _ = write!(
-                out,
-                "  {:6} {:6.2} ± {:5.2}   {:7.3} ± {:5.3}   {:6.2} {:6.1}",
-                p.phase, p.tau_i_mean, p.tau_i_std, p.dphi_mean, p.dphi_std, p.tau_i_rms, p.tau_i_peak
-            );
-            if let Some((_, t)) = paper.filter(|_| i < 5) {
-                let _ = write!(out, "   | {:5.2} ± {:4.2}, {:5.2} ± {:4.2}", t[i][2], t[i][3], t[i][0], t[i][1]);
-            }
-            let _ = writeln!(out);
-        }
+        out += &phase_table(name, c, r.experiment).text("  ");
         let _ = write!(
             out,
             "  τ_i RMS {:.2} Nm, peak {:.1} Nm; knee estimate RMSE {:.3} rad; phase agreement {:.1} %; peak |command| {:.0} rad/s, peak |τ_r| {:.0} Nm",
@@ -784,24 +807,7 @@ pub fn markdown(r: &Report, source: &str, command: &str, figures: &[String]) -> 
     );
     for (name, c) in &r.summaries {
         let _ = writeln!(out, "## {name}\n\n{}\n", c.about);
-        let paper = paper_column(name, r.experiment).map(|(_, t)| t);
-        let _ = writeln!(
-            out,
-            "| phase | τ_i [Nm] | Δφ [rad] | τ_i RMS | τ_i peak |{}",
-            if paper.is_some() { " paper τ_i | paper Δφ |" } else { "" }
-        );
-        let _ = writeln!(out, "|---|---|---|---|---|{}", if paper.is_some() { "---|---|" } else { "" });
-        for (i, p) in c.phases.iter().enumerate() {
-            let _ = write!(
-                out,
-                "| {} | {:.2} ± {:.2} | {:.3} ± {:.3} | {:.2} | {:.1} |",
-                p.phase, p.tau_i_mean, p.tau_i_std, p.dphi_mean, p.dphi_std, p.tau_i_rms, p.tau_i_peak
-            );
-            if let Some(t) = paper.filter(|_| i < 5) {
-                let _ = write!(out, " {:.2} ± {:.2} | {:.2} ± {:.2} |", t[i][2], t[i][3], t[i][0], t[i][1]);
-            }
-            let _ = writeln!(out);
-        }
+        out += &phase_table(name, c, r.experiment).markdown();
         let _ = writeln!(
             out,
             "\nτ_i RMS {:.2} Nm, peak {:.1} Nm; knee estimate RMSE {:.3} rad; phase agreement {:.1} %.{}\n",
@@ -820,12 +826,7 @@ pub fn markdown(r: &Report, source: &str, command: &str, figures: &[String]) -> 
     }
     let _ = writeln!(out, "{}\n", r.world.line());
     if !r.delay_sweep.is_empty() {
-        let _ = writeln!(out, "## Command delay (Markovian, first subject)\n\n| delay [ticks] | τ_i RMS [Nm] | stopped |\n|---|---|---|");
-        for d in &r.delay_sweep {
-            let stop = d.stop.as_ref().map_or("no".to_string(), |s| format!("at {:.2} s: {}", s.t_s, s.reason));
-            let _ = writeln!(out, "| {} | {:.2} | {stop} |", d.delay_ticks, d.tau_i_rms);
-        }
-        let _ = writeln!(out);
+        let _ = writeln!(out, "## Command delay (Markovian, first subject)\n\n{}", delay_table(&r.delay_sweep).markdown());
     }
     let _ = writeln!(out, "## {}\n", bars_heading(r.bars_met));
     for b in &r.bars {
