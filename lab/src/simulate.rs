@@ -889,8 +889,8 @@ pub struct FaultRow {
     pub max_knee_error_unchecked: f64,
     /// Runs left out because the supervisor had stopped them before the injection.
     pub excluded: usize,
-    /// The reasons that recognise this fault (`Fault::expected_reasons`),
-    /// and whether every stop gave one of them.
+    /// The reasons that recognise this fault (`Fault::expected_reasons`, by
+    /// their log names), and whether every stop gave one of them (compared as values).
     pub expected: Vec<String>,
     pub reasons_match: bool,
     /// A timing fault the loop must ride through (no stop), and the median
@@ -948,11 +948,12 @@ pub fn fault_campaign(gains: &CheckedGains, setup: &Setup, seeds: usize, progres
                 .filter_map(|(_, o)| o.stopped_s.map(|t| ((t - o.effect_s.unwrap_or(o.injected_s)) / ts).round() + 0.0))
                 .collect();
             ticks.sort_by(f64::total_cmp);
-            let mut reasons: Vec<String> = mine.iter().filter_map(|(_, o)| o.reason.clone()).collect();
+            let expected = fault.expected_reasons();
+            let reasons_match = mine.iter().filter_map(|(_, o)| o.reason).all(|r| expected.contains(&r));
+            let mut reasons: Vec<String> = mine.iter().filter_map(|(_, o)| o.reason.map(|r| r.name().to_string())).collect();
             reasons.sort();
             reasons.dedup();
-            let expected = fault.expected_reasons();
-            let reasons_match = reasons.iter().all(|r| expected.contains(r));
+            let expected: Vec<String> = expected.iter().map(|r| r.name().to_string()).collect();
             let mut runs: Vec<(f64, (f64, f64))> =
                 mine.iter().map(|(s, o)| (o.tau_i_rms_after / healthy(*s), (o.tau_i_rms_after, healthy(*s)))).collect();
             runs.sort_by(|a, b| a.0.total_cmp(&b.0));

@@ -33,7 +33,7 @@ fn main() {
             let setup = Setup { record: true, ..Setup::new(experiment, 60.0, seed) };
             let r = run(&g, &g, &setup, Actuation::Runtime(kind));
             let peak = r.samples.iter().filter(|s| s.running).map(|s| s.ft_residual.abs()).fold(0.0, f64::max);
-            peaks.push((peak, r.stop.map(|s| s.reason)));
+            peaks.push((peak, r.stop.map(|s| s.name)));
         }
         peaks.sort_by(|a, b| a.0.total_cmp(&b.0));
         println!(

@@ -94,8 +94,8 @@ pub struct Sample {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stop {
     pub t: f64,
-    /// The reason as the fault campaign compares it (the variant's name).
-    pub reason: String,
+    /// The supervisor's reason (none when the simulated plant diverged).
+    pub reason: Option<exo_runtime::core::supervisor::Reason>,
     /// Its name in logs and telemetry (snake_case) and in words.
     pub name: String,
     pub said: String,
@@ -103,7 +103,7 @@ pub struct Stop {
 
 impl Stop {
     fn latched(t: f64, reason: exo_runtime::core::supervisor::Reason) -> Self {
-        Self { t, reason: format!("{reason:?}"), name: reason.name().into(), said: reason.to_string() }
+        Self { t, reason: Some(reason), name: reason.name().into(), said: reason.to_string() }
     }
 }
 
@@ -117,7 +117,7 @@ pub struct FaultOutcome {
     /// The first tick at or after the injection whose command was the safe one
     /// from a latched stop, and the reason.
     pub stopped_s: Option<f64>,
-    pub reason: Option<String>,
+    pub reason: Option<exo_runtime::core::supervisor::Reason>,
     /// The largest |command| that left from the first affected tick on [rad/s].
     pub max_command_after: f64,
     /// The largest true |τ_i| from the first affected tick to the stop (to
@@ -285,7 +285,7 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
                 o.max_command_after = o.max_command_after.max(command.abs());
                 if stopped && o.stopped_s.is_none() {
                     o.stopped_s = Some(t);
-                    o.reason = out.supervisor.latched.map(|r| format!("{r:?}"));
+                    o.reason = out.supervisor.latched;
                 }
             }
         }
@@ -347,7 +347,7 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
         let powered = drive_on && matches!(actuation, Actuation::Runtime(_));
         if !scene.act(command, powered, jerk) {
             let said = "the simulated plant diverged".to_string();
-            stop.get_or_insert(Stop { t, reason: said.clone(), name: "plant_diverged".into(), said });
+            stop.get_or_insert(Stop { t, reason: None, name: "plant_diverged".into(), said });
             break;
         }
     }
@@ -358,7 +358,7 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
         if o.fault.at_start() && armed_at.is_none() && o.stopped_s.is_none() {
             if let Some((t, reason)) = waiting {
                 o.stopped_s = Some(t);
-                o.reason = Some(format!("{reason:?}"));
+                o.reason = Some(reason);
             }
         }
         let rms = |v: &[f64]| if v.is_empty() { f64::NAN } else { (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt() };

@@ -1,7 +1,7 @@
 //! Faults injected into the simulated loop (the fault campaign): what the
 //! sensors or the wearer do wrong from a given time on.
 
-use exo_runtime::core::supervisor::Source;
+use exo_runtime::core::supervisor::{Reason, Source};
 use exo_runtime::core::tick::{ImuSample, LegInputs, IMUS};
 
 /// One fault class.
@@ -175,45 +175,43 @@ impl Fault {
         )
     }
 
-    /// The stop reasons (the supervisor's `Reason`, as its Debug names) that
-    /// mean this fault was recognised for what it is.
-    pub fn expected_reasons(&self) -> Vec<String> {
+    /// The stop reasons that mean this fault was recognised for what it is
+    /// (compared as the supervisor's values, not as text: a renamed reason
+    /// cannot silently stop matching).
+    pub fn expected_reasons(&self) -> Vec<Reason> {
+        use Reason as R;
         match *self {
-            Fault::Dropout(s) => vec![format!("Stale({s:?})")],
+            Fault::Dropout(s) => vec![R::Stale(s)],
             // A frozen link encoder also shows as the F/T disagreeing with the
             // link's dynamics, or as the knee's gyros leaving the robot's knee.
-            Fault::Frozen(Source::LinkEncoder) => {
-                vec![format!("InvalidSample({:?})", Source::LinkEncoder), "ForceTorqueImplausible".into(), "KneeDrift".into()]
-            }
+            Fault::Frozen(Source::LinkEncoder) => vec![R::InvalidSample(Source::LinkEncoder), R::ForceTorqueImplausible, R::KneeDrift],
             // A frozen thigh or shank gyro reads a rate the knee no longer
             // has: the knee drift check may see it before the freeze is long enough.
-            Fault::Frozen(s @ (Source::ThighImu | Source::ShankImu)) => vec![format!("InvalidSample({s:?})"), "KneeDrift".into()],
-            Fault::Frozen(s) | Fault::NonFinite(s) => vec![format!("InvalidSample({s:?})")],
-            Fault::LinkReplayed => vec![format!("InvalidSample({:?})", Source::LinkEncoder), "KneeDrift".into()],
-            Fault::Stall => vec!["TickOverrun".into()],
-            Fault::Spike(Source::ForceTorque) => vec!["InteractionTorque".into()],
-            Fault::Spike(Source::LinkEncoder) | Fault::Spike(Source::MotorVelocity) => vec!["JointVelocity".into(), "MotorVelocity".into()],
+            Fault::Frozen(s @ (Source::ThighImu | Source::ShankImu)) => vec![R::InvalidSample(s), R::KneeDrift],
+            Fault::Frozen(s) | Fault::NonFinite(s) => vec![R::InvalidSample(s)],
+            Fault::LinkReplayed => vec![R::InvalidSample(Source::LinkEncoder), R::KneeDrift],
+            Fault::Stall => vec![R::TickOverrun],
+            Fault::Spike(Source::ForceTorque) => vec![R::InteractionTorque],
+            Fault::Spike(Source::LinkEncoder) | Fault::Spike(Source::MotorVelocity) => vec![R::JointVelocity, R::MotorVelocity],
             // A 60 rad/s gyro spike tips the shank's attitude: the knee estimate jumps.
-            Fault::Spike(_) => vec!["Misalignment".into(), "JointVelocity".into(), "KneeDrift".into()],
+            Fault::Spike(_) => vec![R::Misalignment, R::JointVelocity, R::KneeDrift],
             // The simulated stop flattens the foot gyro's pitch rate only: its
             // accelerometer still turns with the walking foot, which the foot's
             // estimator may see first as an attitude it cannot trust.
-            Fault::GaitStops => vec!["GaitStuck".into(), format!("EstimatorUnhealthy({:?})", Source::FootImu)],
+            Fault::GaitStops => vec![R::GaitStuck, R::EstimatorUnhealthy(Source::FootImu)],
             // The wearer's sudden 0.5 rad: the cuff sees it first, or, when the
             // jerk lands in swing where the knee already moves fast, the knee's
             // velocity passes its limit in the same tick or the one before.
-            Fault::Jerk => vec!["InteractionTorque".into(), "Misalignment".into(), "JointVelocity".into()],
-            Fault::ImuHalfLost => vec![format!("Stale({:?})", Source::ShankImu)],
-            Fault::ForceTorqueDrift(_) => vec!["ForceTorqueInconsistent".into(), "ForceTorqueImplausible".into()],
-            Fault::ForceTorqueOffset(_) | Fault::ForceTorqueDead => vec!["ForceTorqueImplausible".into()],
+            Fault::Jerk => vec![R::InteractionTorque, R::Misalignment, R::JointVelocity],
+            Fault::ImuHalfLost => vec![R::Stale(Source::ShankImu)],
+            Fault::ForceTorqueDrift(_) => vec![R::ForceTorqueInconsistent, R::ForceTorqueImplausible],
+            Fault::ForceTorqueOffset(_) | Fault::ForceTorqueDead => vec![R::ForceTorqueImplausible],
             // A bias turns the segment's attitude about the knee: the knee's
             // gyros leave the robot's knee (the knee drift check), or later the
             // cuff's attachment check sees a torque the F/T does not measure,
             // or the estimator's gravity residual shows it.
-            Fault::GyroBias(s, _) => {
-                vec!["KneeDrift".into(), format!("EstimatorUnhealthy({s:?})"), "ForceTorqueInconsistent".into(), "Misalignment".into()]
-            }
-            Fault::AccelerometerStuck(s) | Fault::AccelerometerSaturated(s) => vec![format!("EstimatorUnhealthy({s:?})")],
+            Fault::GyroBias(s, _) => vec![R::KneeDrift, R::EstimatorUnhealthy(s), R::ForceTorqueInconsistent, R::Misalignment],
+            Fault::AccelerometerStuck(s) | Fault::AccelerometerSaturated(s) => vec![R::EstimatorUnhealthy(s)],
             // Ridden through: any stop is a failure.
             Fault::DelayBurst(_) | Fault::MissedDeadline | Fault::Jitter | Fault::Nothing => vec![],
             Fault::DriveFault
@@ -223,7 +221,7 @@ impl Fault {
             | Fault::DriveRefusesMode
             | Fault::DriveQuickStops
             | Fault::DriveFaultsSilently
-            | Fault::DriveReboots => vec!["DriveFault".into()],
+            | Fault::DriveReboots => vec![R::DriveFault],
         }
     }
 

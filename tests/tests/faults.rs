@@ -71,7 +71,9 @@ fn every_injected_fault_reaches_the_safe_state_in_time_for_its_reason_and_no_com
             frozen_imu
         } else if r.fault == "gait stops" {
             stuck
-        } else if r.fault.starts_with("wearer") && !r.reasons.iter().any(|x| x == "JointVelocity") {
+        } else if r.fault.starts_with("wearer")
+            && !r.reasons.iter().any(|x| x == exo_runtime::core::supervisor::Reason::JointVelocity.name())
+        {
             // The jerk must move the wearer's shank (0.46 kg m², Winter) and
             // pass the F/T sensor's filter before τ_i reaches its limit: within 60 ms.
             12.0
