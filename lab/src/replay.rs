@@ -6,8 +6,9 @@
 //! `<p>_gyr_x,<p>_gyr_y,<p>_gyr_z` [rad/s] and `<p>_acc_x,<p>_acc_y,<p>_acc_z`
 //! [m/s²]; other columns are ignored.
 
-use exo_runtime::core::estimator::{joint_angle, joint_velocity, BackwardDifference, ImuFilter};
+use exo_runtime::core::estimator::ImuFilter;
 use exo_runtime::core::gait::{GaitDetector, GaitSample, Phase};
+use exo_runtime::core::kinematics::LegKinematics;
 use exo_runtime::core::settings::GaitConfig;
 use exo_runtime::CheckedGains;
 use std::fmt::Write as _;
@@ -243,27 +244,33 @@ pub fn replay(g: &CheckedGains, gait: &GaitConfig, rows: &[Row]) -> Vec<Replayed
 /// [`replay`], starting the estimator and detector over at the rows in `restarts` (after gaps).
 pub fn replay_with_restarts(g: &CheckedGains, gait: &GaitConfig, rows: &[Row], restarts: &[usize]) -> Vec<Replayed> {
     let cfg = &g.estimator;
-    let axes = &cfg.joint_axis;
     let mut filters = [ImuFilter::new(); 3];
-    let mut ankle = BackwardDifference::new();
+    let mut kinematics = LegKinematics::new();
     let mut detector = GaitDetector::new();
     let mut out = Vec::with_capacity(rows.len());
     for (i, r) in rows.iter().enumerate() {
         let restart = restarts.contains(&i);
         if restart {
             filters = [ImuFilter::new(); 3];
-            ankle = BackwardDifference::new();
+            kinematics = LegKinematics::new();
             detector = GaitDetector::new();
         }
         let dt = if i == 0 || restart { 1.0 / cfg.imu_rate_hz } else { (r.t_s - rows[i - 1].t_s) as f32 };
-        let q: Vec<_> = (0..3).map(|s| filters[s].update(cfg, &r.gyro[s], &r.acc[s], dt)).collect();
-        let knee_angle = joint_angle(&q[0], &q[1], &axes[0]);
-        let knee_velocity = joint_velocity(&q[0], &q[1], &r.gyro[0], &r.gyro[1], &axes[0]);
-        let ankle_velocity = joint_velocity(&q[1], &q[2], &r.gyro[1], &r.gyro[2], &axes[1]);
-        let ankle_acceleration = ankle.update(ankle_velocity, dt);
-        let foot_rate = r.gyro[2][0] * axes[2][0] + r.gyro[2][1] * axes[2][1] + r.gyro[2][2] * axes[2][2];
-        let phase = detector.update(gait, &GaitSample { ankle_acceleration, foot_rate, knee_rate: knee_velocity }, dt).phase;
-        out.push(Replayed { t_s: r.t_s, knee_angle, knee_velocity, ankle_acceleration, foot_rate, phase });
+        let q = [0, 1, 2].map(|s| filters[s].update(cfg, &r.gyro[s], &r.acc[s], dt));
+        let bias = [0, 1, 2].map(|s| filters[s].bias());
+        // The runtime's kinematics, called once per sample (the tick calls it once per tick).
+        let alpha = exo_runtime::core::control::lowpass_alpha(g.outer.derivative_cutoff_hz, dt);
+        let k = kinematics.update(cfg, &q, &r.gyro, &bias, alpha, dt);
+        let sample = GaitSample { ankle_acceleration: k.ankle_acceleration, foot_rate: k.foot_rate, knee_rate: k.knee_velocity };
+        let phase = detector.update(gait, &sample, dt).phase;
+        out.push(Replayed {
+            t_s: r.t_s,
+            knee_angle: k.knee_angle,
+            knee_velocity: k.knee_velocity,
+            ankle_acceleration: k.ankle_acceleration,
+            foot_rate: k.foot_rate,
+            phase,
+        });
     }
     out
 }

@@ -23,6 +23,7 @@ pub mod fastmath;
 pub mod ft_check;
 pub mod gains;
 pub mod gait;
+pub mod kinematics;
 pub mod knee_drift;
 pub mod normative;
 pub mod partition;

@@ -6,9 +6,10 @@
 //! runs one [`Leg`] per leg with the same artifact.
 
 use crate::core::control::{ControlOutput, Controller, ControllerKind, Measured};
-use crate::core::estimator::{along, angle_about, relative, velocity_about, without_heading, BackwardDifference, ImuFilter};
+use crate::core::estimator::ImuFilter;
 use crate::core::gains::CheckedGains;
 use crate::core::gait::{GaitDetector, GaitOutput, GaitSample, Phase};
+use crate::core::kinematics::{Kinematics, LegKinematics};
 use crate::core::knee_drift::{Cuff, KneeDrift};
 use crate::core::predictor::GaitPredictor;
 use crate::core::repetitive::RepetitiveCorrection;
@@ -126,17 +127,6 @@ pub struct LegOutputs {
     pub telemetry: Telemetry,
 }
 
-/// What the estimator gives a tick.
-struct Kinematics {
-    knee_angle: f32,
-    knee_velocity: f32,
-    /// The knee's rate from the thigh and shank gyros, their learnt biases removed.
-    knee_gyro_rate: f32,
-    ankle_acceleration: f32,
-    /// The thigh against the vertical about the knee's axis: angle, rate, acceleration.
-    thigh: [f32; 3],
-}
-
 /// One leg's state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Leg {
@@ -146,9 +136,7 @@ pub struct Leg {
     last_drive: Option<DriveSample>,
     last_velocity: Option<MotorVelocitySample>,
     last_link: Option<LinkSample>,
-    ankle_acceleration: BackwardDifference,
-    /// The thigh's angular acceleration (filtered derivative of its rate).
-    thigh_acceleration: crate::core::control::FilteredDerivative,
+    kinematics: LegKinematics,
     gait: GaitDetector,
     /// The wearer's stride, learnt for the predictive feed-forward.
     predictor: GaitPredictor,
@@ -193,8 +181,7 @@ impl Leg {
             last_drive: None,
             last_velocity: None,
             last_link: None,
-            ankle_acceleration: BackwardDifference::new(),
-            thigh_acceleration: crate::core::control::FilteredDerivative::new(),
+            kinematics: LegKinematics::new(),
             gait: GaitDetector::new(),
             predictor: GaitPredictor::new(),
             repetitive: RepetitiveCorrection::new(),
@@ -242,28 +229,9 @@ impl Leg {
             }
         }
         let q = [self.filters[0].attitude(), self.filters[1].attitude(), self.filters[2].attitude()];
-        let gyro = |i: usize| self.last_imu[i].map_or([0.0; 3], |s| s.gyro);
-        let axes = &cfg.joint_axis;
-        // Each segment's heading removed once (Algorithm 1), shared by the joints.
-        let level = [without_heading(&q[0]), without_heading(&q[1]), without_heading(&q[2])];
-        let knee = relative(&level[0], &level[1]);
-        let knee_angle = angle_about(&knee, &axes[0]);
-        let knee_velocity = velocity_about(&knee, &gyro(0), &gyro(1), &axes[0]);
-        let unbiased = |i: usize| {
-            let (w, b) = (gyro(i), self.filters[i].bias());
-            [w[0] - b[0], w[1] - b[1], w[2] - b[2]]
-        };
-        let knee_gyro_rate = velocity_about(&knee, &unbiased(0), &unbiased(1), &axes[0]);
-        let ankle_velocity = velocity_about(&relative(&level[1], &level[2]), &gyro(1), &gyro(2), &axes[1]);
-        let ankle_acceleration = self.ankle_acceleration.update(ankle_velocity, g.ts_s);
-        // The thigh against the (heading-free) earth frame, about the knee's axis.
-        let a = &axes[0];
-        // (The earth's heading-free frame is the identity: the relative rotation is the thigh's own.)
-        let thigh_angle = angle_about(&level[0], a);
-        let thigh_rate = along(&gyro(0), a);
-        let alpha = g.derived().derivative_pole;
-        let thigh_accel = self.thigh_acceleration.update(thigh_rate, alpha, g.ts_s);
-        Kinematics { knee_angle, knee_velocity, knee_gyro_rate, ankle_acceleration, thigh: [thigh_angle, thigh_rate, thigh_accel] }
+        let gyro = [0, 1, 2].map(|i| self.last_imu[i].map_or([0.0; 3], |s| s.gyro));
+        let bias = [0, 1, 2].map(|i| self.filters[i].bias());
+        self.kinematics.update(cfg, &q, &gyro, &bias, g.derived().derivative_pole, g.ts_s)
     }
 
     /// The first IMU whose filter has lost trust in its attitude.
@@ -327,7 +295,7 @@ impl Leg {
             self.last_ft = inputs.force_torque;
         }
         self.take_drive(inputs);
-        let Kinematics { knee_angle, knee_velocity, knee_gyro_rate, ankle_acceleration, thigh } = self.estimate(g, inputs);
+        let Kinematics { knee_angle, knee_velocity, knee_gyro_rate, ankle_acceleration, foot_rate, thigh } = self.estimate(g, inputs);
         if self.first_imu_us.is_none() && self.last_imu.iter().all(Option::is_some) {
             self.first_imu_us = Some(now_us);
         }
@@ -337,7 +305,6 @@ impl Leg {
         if inputs.link.is_some() && self.link_encoder_lies(g, knee_angle, estimator_settled) {
             self.invalid[Source::LinkEncoder as usize] = true;
         }
-        let foot_rate = along(&self.last_imu[2].map_or([0.0; 3], |s| s.gyro), &g.estimator.joint_axis[2]);
         if operator.arm && self.supervisor.state() == State::Ready {
             // The stuck-phase timer counts from the arming: the wearer stood
             // still while the leg was disarmed.
