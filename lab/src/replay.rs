@@ -259,7 +259,7 @@ pub fn replay_with_restarts(g: &CheckedGains, gait: &GaitConfig, rows: &[Row], r
         let q = [0, 1, 2].map(|s| filters[s].update(cfg, &r.gyro[s], &r.acc[s], dt));
         let bias = [0, 1, 2].map(|s| filters[s].bias());
         // The runtime's kinematics, called once per sample (the tick calls it once per tick).
-        let alpha = exo_runtime::core::control::lowpass_alpha(g.outer.derivative_cutoff_hz, dt);
+        let alpha = exo_runtime::core::filters::lowpass_alpha(g.outer.derivative_cutoff_hz, dt);
         let k = kinematics.update(cfg, &q, &r.gyro, &bias, alpha, dt);
         let sample = GaitSample { ankle_acceleration: k.ankle_acceleration, foot_rate: k.foot_rate, knee_rate: k.knee_velocity };
         let phase = detector.update(gait, &sample, dt).phase;
@@ -430,7 +430,7 @@ pub fn calibrate_labelled(gait: &GaitConfig, rates: &[f32], phases: &[usize], dt
     if let Some(i) = rates.iter().position(|r| !r.is_finite()) {
         return Err(format!("foot rate at sample {i} is not a number"));
     }
-    let gain = exo_runtime::core::gait::smoothing(gait, dt, &mut exo_runtime::core::control::CachedPole::new());
+    let gain = exo_runtime::core::gait::smoothing(gait, dt, &mut exo_runtime::core::filters::CachedPole::new());
     let mut filtered = Vec::with_capacity(rates.len());
     let mut lp = rates.first().copied().unwrap_or(0.0);
     for &r in rates {

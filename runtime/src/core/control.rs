@@ -8,6 +8,7 @@
 //! the last ticks, still on their way to the drive (the design's delay
 //! states).
 
+use crate::core::filters::FilteredDerivative;
 use crate::core::gains::{CheckedGains, E_INDEX, MAX_COMMANDS_IN_FLIGHT, PLANT_STATES, STATE_DIM};
 use crate::core::predictor::KneeAhead;
 
@@ -41,69 +42,6 @@ pub struct Measured {
     /// The repetitive correction of τ_r^d learnt so far [Nm]
     /// ([`crate::core::repetitive`]; 0: off, or not running).
     pub repetitive: f32,
-}
-
-/// First-order low-pass filtered backward difference.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct FilteredDerivative {
-    last: Option<f32>,
-    value: f32,
-}
-
-impl FilteredDerivative {
-    pub const fn new() -> Self {
-        Self { last: None, value: 0.0 }
-    }
-
-    /// Update with sample `x`; `alpha = exp(−2π f_c T_s)`. A non-finite
-    /// sample, or one that would make the derivative non-finite, is skipped:
-    /// before, one NaN velocity stayed in the filter for good (the
-    /// supervisor stops on the sample; the leg could then never run again).
-    pub fn update(&mut self, x: f32, alpha: f32, ts: f32) -> f32 {
-        let value = match self.last {
-            Some(last) => alpha * self.value + (1.0 - alpha) * ((x - last) / ts),
-            None => self.value,
-        };
-        if x.is_finite() && value.is_finite() {
-            (self.last, self.value) = (Some(x), value);
-        }
-        self.value
-    }
-
-    pub fn value(&self) -> f32 {
-        self.value
-    }
-}
-
-/// Smoothing factor of a first-order low-pass at `cutoff_hz` sampled every `ts`.
-pub fn lowpass_alpha(cutoff_hz: f32, ts: f32) -> f32 {
-    libm::expf(-2.0 * core::f32::consts::PI * cutoff_hz * ts)
-}
-
-/// [`lowpass_alpha`] remembered for the last (cutoff, interval): a filter
-/// sees the same sample interval tick after tick, so `expf` (f64 inside
-/// libm, software on a Cortex-M) runs when the interval changes, not every
-/// sample. The same bits as calling it each time.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct CachedPole {
-    last: Option<(f32, f32, f32)>,
-}
-
-impl CachedPole {
-    pub const fn new() -> Self {
-        Self { last: None }
-    }
-
-    pub fn at(&mut self, cutoff_hz: f32, ts: f32) -> f32 {
-        match self.last {
-            Some((f, t, pole)) if f == cutoff_hz && t == ts => pole,
-            _ => {
-                let pole = lowpass_alpha(cutoff_hz, ts);
-                self.last = Some((cutoff_hz, ts, pole));
-                pole
-            }
-        }
-    }
 }
 
 /// Motor command limits.
@@ -187,7 +125,7 @@ pub struct ControlOutput {
 
 impl Controller {
     pub const fn new(kind: ControllerKind) -> Self {
-        const EMPTY: FilteredDerivative = FilteredDerivative { last: None, value: 0.0 };
+        const EMPTY: FilteredDerivative = FilteredDerivative::new();
         Self { kind, integral: 0.0, dtau_i: EMPTY, ddphi_r: EMPTY, mode: None, last_command: 0.0, in_flight: [0.0; MAX_COMMANDS_IN_FLIGHT] }
     }
 
@@ -556,16 +494,5 @@ mod tests {
                 assert!((a.command - expected).abs() <= 1e-4 * (1.0 + expected.abs()), "tick {k}: {} vs {expected}", a.command);
             }
         }
-    }
-
-    #[test]
-    fn filtered_derivative_of_a_ramp_converges_to_its_slope() {
-        let mut d = FilteredDerivative::default();
-        let alpha = lowpass_alpha(15.0, 0.005);
-        let mut v = 0.0;
-        for k in 0..200 {
-            v = d.update(3.0 * k as f32 * 0.005, alpha, 0.005);
-        }
-        assert!((v - 3.0).abs() < 1e-3, "{v}");
     }
 }

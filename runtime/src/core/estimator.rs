@@ -33,8 +33,8 @@
 //! earth frame with z up (`v_E = q v_S q*`); the accelerometer measures the
 //! specific force (+9.81 m/s² on the up axis at rest).
 
-use super::control::CachedPole;
 use super::fastmath::{sin_cos, sqrt as sqrtf};
+use super::filters::CachedPole;
 use super::settings::EstimatorConfig;
 use libm::atan2f;
 
@@ -567,30 +567,6 @@ pub fn velocity_about(rel: &Quat, gyro_proximal: &[f32; 3], gyro_distal: &[f32; 
     along(&[w[0] - gyro_proximal[0], w[1] - gyro_proximal[1], w[2] - gyro_proximal[2]], axis)
 }
 
-/// Three-point backward difference `(3x_n − 4x_{n−1} + x_{n−2}) / (2 T_s)`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct BackwardDifference {
-    history: [f32; 2],
-    count: u8,
-}
-
-impl BackwardDifference {
-    pub const fn new() -> Self {
-        Self { history: [0.0; 2], count: 0 }
-    }
-
-    pub fn update(&mut self, x: f32, ts: f32) -> f32 {
-        let out = match self.count {
-            0 => 0.0,
-            1 => (x - self.history[0]) / ts,
-            _ => (3.0 * x - 4.0 * self.history[0] + self.history[1]) / (2.0 * ts),
-        };
-        self.history = [x, self.history[0]];
-        self.count = self.count.saturating_add(1).min(2);
-        out
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -991,19 +967,6 @@ mod tests {
             assert!(q.iter().all(|v| v.is_finite()) && (norm4(&q) - 1.0).abs() < 1e-3, "{gyro:?} {acc:?} {dt}");
         }
         assert!(tilt_from_accelerometer(&[0.0, 0.0, -9.81]).is_some(), "upside down is a valid attitude");
-    }
-
-    #[test]
-    fn backward_difference_is_exact_on_a_parabola() {
-        let mut d = BackwardDifference::default();
-        let ts = 0.005;
-        let mut last = 0.0;
-        for n in 0..10 {
-            let t = n as f32 * ts;
-            last = d.update(3.0 * t * t, ts);
-        }
-        // d/dt 3t² = 6t at t = 9 ts; the 3-point formula is exact for parabolas.
-        assert!((last - 6.0 * 9.0 * ts).abs() < 1e-3, "{last}");
     }
 
     #[test]

@@ -13,7 +13,7 @@
 //!   is unknown, so only a change since arming is judged: a cuff that
 //!   loosens, an estimate that breaks.
 
-use crate::core::control::FilteredDerivative;
+use crate::core::filters::FilteredDerivative;
 use crate::core::gains::CheckedGains;
 
 /// What the checks have seen so far.

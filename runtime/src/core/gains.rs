@@ -333,7 +333,7 @@ impl CheckedGains {
         d.ft_rms_alpha = 1.0 - libm::expf(-6.0 * gains.ts_s / gains.limits.ft_residual_time_constant_s);
         d.thigh_length_m =
             super::normative::Segments::winter(gains.wearer.mass_kg as f64, gains.wearer.height_m as f64).thigh_length_m as f32;
-        d.derivative_pole = super::control::lowpass_alpha(gains.outer.derivative_cutoff_hz, gains.ts_s);
+        d.derivative_pole = super::filters::lowpass_alpha(gains.outer.derivative_cutoff_hz, gains.ts_s);
         d.tick_interval_us = libm::round(gains.limits.max_tick_interval_s as f64 * 1e6) as u64;
         d.frozen_link_rad = gains.limits.max_tau_i_nm / (4.0 * gains.robot.k_a);
         Ok(())

@@ -145,7 +145,7 @@ pub struct GaitDetector {
     rate_lp: f32,
     last_rate: f32,
     primed: bool,
-    pole: crate::core::control::CachedPole,
+    pole: crate::core::filters::CachedPole,
     /// How long foot and knee have been still, and how long the foot has
     /// been still with the knee moving at some point of it [s].
     still_s: f32,
@@ -178,7 +178,7 @@ impl GaitDetector {
             rate_lp: 0.0,
             last_rate: 0.0,
             primed: false,
-            pole: crate::core::control::CachedPole::new(),
+            pole: crate::core::filters::CachedPole::new(),
             still_s: 0.0,
             foot_still_s: 0.0,
             knee_moved: false,
@@ -376,7 +376,7 @@ impl GaitDetector {
 /// Gain of the detector's first-order input low-pass for one sample of `dt`
 /// (`x_lp += gain (x − x_lp)`); 1 when the filter is off. `pole` keeps the
 /// last interval's exponential.
-pub fn smoothing(cfg: &GaitConfig, dt: f32, pole: &mut crate::core::control::CachedPole) -> f32 {
+pub fn smoothing(cfg: &GaitConfig, dt: f32, pole: &mut crate::core::filters::CachedPole) -> f32 {
     if cfg.accel_lowpass_hz > 0.0 {
         1.0 - pole.at(cfg.accel_lowpass_hz, dt)
     } else {

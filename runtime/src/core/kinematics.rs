@@ -6,8 +6,9 @@
 //! vertical. One pipeline: the tick runs it, and so does the lab's replay
 //! of recorded trials, so the replay is the runtime's estimator.
 
-use crate::core::control::FilteredDerivative;
-use crate::core::estimator::{along, angle_about, relative, velocity_about, without_heading, BackwardDifference, Quat};
+use crate::core::estimator::{along, angle_about, relative, velocity_about, without_heading, Quat};
+use crate::core::filters::BackwardDifference;
+use crate::core::filters::FilteredDerivative;
 use crate::core::settings::EstimatorConfig;
 
 /// What the estimator gives a tick (IMU order: thigh, shank, foot).

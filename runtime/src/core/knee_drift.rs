@@ -30,7 +30,7 @@
 //! IMUs' biases (0.01 rad/s per axis, not all learnt at rest) stopped one
 //! free-movement run and one session run of 25 each.
 
-use super::control::CachedPole;
+use super::filters::CachedPole;
 
 /// The gyros' standing bias about the knee is averaged over this long [s]:
 /// five windows, so a step of `b` still peaks at 1.34 `b` × window (at 4 s),

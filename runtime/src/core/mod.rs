@@ -20,6 +20,7 @@ pub mod artifact;
 pub mod control;
 pub mod estimator;
 pub mod fastmath;
+pub mod filters;
 pub mod ft_check;
 pub mod gains;
 pub mod gait;
