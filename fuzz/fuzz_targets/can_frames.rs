@@ -14,7 +14,7 @@ fuzz_target!(|input: (Vec<(u16, u8, [u8; 8])>, u8, f32)| {
     let (frames, node, command) = input;
     let gains = exo_runtime::decode(PAPER).expect("gains/paper.gains decodes");
     let limit = canopen::rpm_setpoint(gains.limits.max_motor_velocity_rad_s, gains.limits.max_motor_velocity_rad_s).unsigned_abs();
-    let mut bus = LegBus::new(&gains);
+    let mut bus = LegBus::new(exo_runtime::bus::BusGains::check(&gains).expect("gains/paper.gains passes the bus rules"));
     let mut out = heapless::Vec::new();
     for (k, &(id, len, data)) in frames.iter().enumerate() {
         let f = RawFrame { id, len, data };

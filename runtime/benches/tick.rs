@@ -132,7 +132,7 @@ fn ticks(c: &mut Criterion) {
     use exo_runtime::bus::canopen::RawFrame;
     use exo_runtime::bus::leg::LegBus;
     use exo_runtime::bus::sensors::{encode_link, encode_triple, ACC_SCALE, GYRO_SCALE, TORQUE_SCALE};
-    let mut bus = LegBus::new(&g);
+    let mut bus = LegBus::new(exo_runtime::bus::BusGains::check(&g).unwrap());
     let node = g.can.epos_node_id as u16;
     let tick_frames = |k: u64| -> Vec<RawFrame> {
         let seq = k as u8;

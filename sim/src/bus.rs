@@ -11,6 +11,7 @@ use crate::plant::{Physics, State};
 use exo_runtime::bus::canopen::{rad_s_of_rpm, RawFrame};
 use exo_runtime::bus::leg::LegBus;
 use exo_runtime::bus::sensors::{encode_link, encode_triple, ACC_ID_OFFSET, ACC_SCALE, GYRO_SCALE, TORQUE_SCALE};
+use exo_runtime::bus::BusGains;
 use exo_runtime::core::tick::LegInputs;
 use exo_runtime::CheckedGains;
 use std::f64::consts::PI;
@@ -98,10 +99,11 @@ pub struct BusLoop {
 }
 
 impl BusLoop {
-    pub fn new(g: &CheckedGains) -> Self {
+    pub fn new(bus: BusGains) -> Self {
+        let g = bus.gains();
         Self {
             nodes: WorldNodes::new(g),
-            leg: LegBus::new(g),
+            leg: LegBus::new(bus),
             in_flight: Vec::new(),
             traffic: Traffic::default(),
             injected: false,

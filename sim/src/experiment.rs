@@ -174,7 +174,10 @@ pub fn run(world: &CheckedGains, g: &CheckedGains, setup: &Setup, actuation: Act
     let mut stop = None;
     let mut simulated_operator = SimulatedOperator::default();
 
-    let mut bus = setup.uses_bus().then(|| BusLoop::new(g));
+    // The lab's tools refuse an artifact whose identifiers clash when they read it.
+    let mut bus = setup.uses_bus().then(|| {
+        BusLoop::new(exo_runtime::bus::BusGains::check(g).expect("a simulated bus runs gains whose identifiers pass the bus's rules"))
+    });
     // Faults are injected `at` seconds after arming (start-up faults at 0 s).
     let mut injector = setup.fault.map(|(f, _)| Injector::new(f, if f.at_start() { 0 } else { u64::MAX }));
     let inject_after_s = setup.fault.map_or(0.0, |(_, at)| at);

@@ -5,6 +5,7 @@
 
 use exo_runtime::bus::canopen::{DriveState, RawFrame};
 use exo_runtime::bus::drive::Link;
+use exo_runtime::bus::BusGains;
 use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::supervisor::{Operator, State};
 use exo_runtime::host::logs::Writers;
@@ -304,7 +305,7 @@ fn the_session_enables_the_drive_walks_with_the_wearer_and_shuts_down_cleanly() 
     let mut bench = Bench::new();
     let g = bench.g.clone();
     let (mut logs, mut rx, mut writers, candump, telemetry) = logged();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     let armed_at = bench.run_armed_draining(&mut session, &mut logs, 20.0, || {
         writers.drain(&mut rx);
     });
@@ -366,7 +367,7 @@ fn the_session_enables_the_drive_walks_with_the_wearer_and_shuts_down_cleanly() 
 fn a_dry_run_starts_the_drive_but_never_enables_it() {
     let mut bench = Bench::new();
     let g = bench.g.clone();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, true);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, true);
     let mut logs = Recorder::none();
     let mut max_setpoint = 0;
     for _ in 0..1000 {
@@ -387,7 +388,7 @@ fn the_drive_is_enabled_only_when_the_operator_arms() {
     let mut bench = Bench::new();
     bench.auto_arm = false;
     let g = bench.g.clone();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     let mut logs = Recorder::none();
     bench.run(&mut session, &mut logs, 15.0);
     assert_eq!(session.links()[0], Link::Disabled, "configured, never enabled without the operator");
@@ -428,7 +429,7 @@ fn a_stop_the_drive_makes_by_itself_is_latched_and_only_the_operator_undoes_it()
     // the setpoint 0 → 6352 rpm, the supervisor still running.
     let mut bench = Bench::new();
     let g = bench.g.clone();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     let mut logs = Recorder::none();
     bench.run_armed(&mut session, &mut logs, 5.0);
     assert_eq!(session.links()[0], Link::Running);
@@ -479,7 +480,7 @@ fn a_stop_the_drive_makes_by_itself_is_latched_and_only_the_operator_undoes_it()
 fn bus_off_reported_by_the_port_stops_the_leg_in_that_tick() {
     let mut bench = Bench::new();
     let g = bench.g.clone();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     let mut logs = Recorder::none();
     bench.run_armed(&mut session, &mut logs, 5.0);
     assert_eq!(session.stats.first_fault[0], None);
@@ -494,7 +495,7 @@ fn the_legs_are_independent_a_bus_off_on_one_leaves_the_other_walking() {
     // Two benches (worlds and buses), one session with both legs.
     let (mut left, mut right) = (Bench::new(), Bench::new());
     let g = left.g.clone();
-    let mut session = Session::new(&g, 2, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 2, ControllerKind::Markovian, false);
     let mut logs = Recorder::none();
     let mut ports = vec![WirePort::new(&left.wire), WirePort::new(&right.wire)];
     let step = |session: &mut Session, logs: &mut Recorder, ports: &mut Vec<WirePort>, left: &mut Bench, right: &mut Bench| {
@@ -536,7 +537,7 @@ fn a_failing_interface_is_that_legs_bus_off_and_a_full_disk_only_closes_the_log(
     let full = Buffer(Arc::default(), 100_000);
     let (mut logs, mut rx) = record::channel(record::RECORDS_CAPACITY, record::EVENTS_CAPACITY);
     let mut writers = Writers::new(Some(Box::new(full.clone())), None, vec!["sim0".into()], 0).unwrap();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     bench.run_armed_draining(&mut session, &mut logs, 5.0, || {
         writers.drain(&mut rx);
     });
@@ -593,7 +594,7 @@ fn another_masters_nmt_pre_operational_at_a_swing_peak_stops_the_drive_within_ti
     // it stayed powered the whole 3 s (τ_i worst 55.2 Nm, RMS 41.6 Nm).
     let mut bench = Bench::new();
     let g = bench.g.clone();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     let mut logs = Recorder::none();
     let preop = exo_runtime::bus::canopen::nmt(exo_runtime::bus::canopen::NmtCommand::EnterPreOperational, 0);
     let (powered, worst, r) = swing_attack(&mut bench, &mut session, &mut logs, |b| {
@@ -622,7 +623,7 @@ fn a_quit_while_the_drive_ignores_its_stop_leaves_its_heartbeat_watch_armed() {
     // had not stopped ran on, watched by nothing (230 rpm 2 s after exit).
     let mut bench = Bench::new();
     let g = bench.g.clone();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     let mut logs = Recorder::none();
     bench.run_armed(&mut session, &mut logs, 3.0);
     bench.nodes.epos.ignore_controlword = true;
@@ -650,7 +651,7 @@ fn a_minute_of_walking_with_every_log_on_allocates_nothing_in_the_loop() {
         .with_console(Box::new(Buffer::default()), "test");
     let (mut logs, rx) = record::channel(record::RECORDS_CAPACITY, record::EVENTS_CAPACITY);
     let writers = writers.spawn(rx);
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     // Start-up: the first ticks may set things up.
     for _ in 0..10 {
         bench.tick(&mut session, &mut logs);
@@ -691,7 +692,7 @@ fn tick_until(bench: &mut Bench, session: &mut Session, logs: &mut Recorder, lim
 fn after_a_bus_off_the_reset_starts_the_drive_again_from_its_nmt_reset_and_only_arming_enables_it() {
     let mut bench = Bench::new();
     let g = bench.g.clone();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     let mut logs = Recorder::none();
     bench.run_armed(&mut session, &mut logs, 3.0);
     bench.wire.borrow_mut().to_runtime.push_back(Received::BusOff);
@@ -719,7 +720,7 @@ fn a_reset_while_the_fault_persists_never_reaches_arming() {
     // stopped: the reset cannot clear the fault, the operator's arm is refused.
     let mut bench = Bench::new();
     let g = bench.g.clone();
-    let mut session = Session::new(&g, 1, ControllerKind::Markovian, false);
+    let mut session = Session::new(BusGains::check(&g).unwrap(), 1, ControllerKind::Markovian, false);
     let mut logs = Recorder::none();
     bench.run_armed(&mut session, &mut logs, 3.0);
     bench.nodes.epos.mute = true;

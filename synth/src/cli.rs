@@ -157,6 +157,8 @@ pub fn read_artifact(path: &Path) -> Result<Artifact, Failure> {
     }
     let bytes = std::fs::read(path).map_err(|e| input(format!("{}: cannot read: {e}", path.display())))?;
     let d = exo_runtime::core::gains::decode_parts(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
+    // Every artifact is for a bus: one whose identifiers clash is refused here, as exo-run and the firmware refuse it.
+    exo_runtime::bus::BusGains::check(&d.gains).map_err(|v| input(format!("{}: its bus configuration is refused: {v}", path.display())))?;
     Ok(Artifact { gains: d.gains, digest: d.digest, proof: d.proof.to_vec() })
 }
 

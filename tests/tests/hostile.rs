@@ -176,12 +176,22 @@ fn settings_that_switch_a_safety_check_off_are_refused() {
         assert_eq!(refused_field(edited(|g| g.ts_s = ts)), "model.ts_s", "ts_s = {ts}");
     }
     assert_eq!(refused_field(edited(|g| g.outer.derivative_gain = DerivativeGain::Seconds(-0.1))), "outer.derivative_gain");
-    // Sensor frames on the drive's SDO identifiers (the clash is named at
-    // its second use, the drive's COB-ID).
+}
+
+#[test]
+fn sensor_frames_on_the_drive_s_identifiers_are_refused_by_the_bus_they_would_run_on() {
+    // The core knows nothing of the bus: it accepts the artifact, and a
+    // leg's bus refuses to be built from it (the clash is named at its
+    // second use, the drive's COB-ID).
     let node = parts().0.can.epos_node_id as u16;
-    assert_eq!(refused_field(edited(|g| g.can.ft_cob_id = 0x580 + node)), "can.epos_node_id");
-    assert_eq!(refused_field(edited(|g| g.can.link_cob_id = 0x600 + node)), "can.epos_node_id");
-    assert_eq!(refused_field(edited(|g| g.can.imu_cob_ids[2] = 0x580 + node)), "can.epos_node_id");
+    let bus_refuses = |edit: fn(&mut Gains, u16)| {
+        let g = edited(|g| edit(g, node)).expect("the core has no identifier rule");
+        exo_runtime::bus::BusGains::check(&g).map(|_| ()).map_err(|v| v.field)
+    };
+    assert_eq!(bus_refuses(|g, node| g.can.ft_cob_id = 0x580 + node), Err("can.epos_node_id"));
+    assert_eq!(bus_refuses(|g, node| g.can.link_cob_id = 0x600 + node), Err("can.epos_node_id"));
+    assert_eq!(bus_refuses(|g, node| g.can.imu_cob_ids[2] = 0x580 + node), Err("can.epos_node_id"));
+    assert_eq!(bus_refuses(|_, _| ()), Ok(()));
 }
 
 #[test]

@@ -21,6 +21,7 @@ use cortex_m_semihosting::{debug, hprintln};
 use exo_firmware::recording::Recording;
 use exo_firmware::{Bilateral, Checksum, Outgoing};
 use exo_runtime::bus::leg::LegRuntime;
+use exo_runtime::bus::BusGains;
 use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::supervisor::State;
 
@@ -101,13 +102,20 @@ fn instructions_per_count_milli() -> u64 {
 /// the reason and exit. Its own frame: the decode's stack is measured, not
 /// added to the replay's.
 #[inline(never)]
-fn load() -> &'static exo_runtime::CheckedGains {
+fn load() -> BusGains<'static> {
     let slot = cortex_m::singleton!(: Option<exo_runtime::CheckedGains> = None).unwrap();
     // black_box: the bytes are not constants to the compiler, as a partition in flash is not.
-    match exo_runtime::core::gains::decode_into(core::hint::black_box(GAINS), slot) {
+    let gains = match exo_runtime::core::gains::decode_into(core::hint::black_box(GAINS), slot) {
         Ok(g) => g,
         Err(e) => {
             hprintln!("firmware: artifact refused: {}", e);
+            finish(false)
+        }
+    };
+    match BusGains::check(gains) {
+        Ok(bus) => bus,
+        Err(v) => {
+            hprintln!("firmware: artifact refused: its bus configuration: {}", v);
             finish(false)
         }
     }
@@ -117,10 +125,10 @@ fn load() -> &'static exo_runtime::CheckedGains {
 /// singleton's, made once), one built at a time (see [`Bilateral`]).
 #[inline(never)]
 #[allow(clippy::mut_from_ref)]
-fn legs(gains: &'static exo_runtime::CheckedGains) -> &'static mut Bilateral<'static> {
-    let left = cortex_m::singleton!(: LegRuntime = LegRuntime::new(gains, ControllerKind::Markovian)).unwrap();
-    let right = cortex_m::singleton!(: LegRuntime = LegRuntime::new(gains, ControllerKind::Markovian)).unwrap();
-    cortex_m::singleton!(: Bilateral<'static> = Bilateral::new(gains, [left, right])).unwrap()
+fn legs(bus: BusGains<'static>) -> &'static mut Bilateral<'static> {
+    let left = cortex_m::singleton!(: LegRuntime = LegRuntime::new(bus, ControllerKind::Markovian)).unwrap();
+    let right = cortex_m::singleton!(: LegRuntime = LegRuntime::new(bus, ControllerKind::Markovian)).unwrap();
+    cortex_m::singleton!(: Bilateral<'static> = Bilateral::new(bus.gains(), [left, right])).unwrap()
 }
 
 #[entry]
@@ -134,7 +142,7 @@ fn main() -> ! {
     let per_count = instructions_per_count_milli();
     let instructions = |counts: u64| counts * per_count / 1000;
 
-    let (gains, decode_counts) = timed(load);
+    let (bus, decode_counts) = timed(load);
     // The peak of each stage, the stack painted again before the next.
     let stack_decode = stack_used();
     paint_stack();
@@ -145,7 +153,7 @@ fn main() -> ! {
             finish(false)
         }
     };
-    let runtime = legs(gains);
+    let runtime = legs(bus);
     let stack_legs = stack_used();
     paint_stack();
     let out = cortex_m::singleton!(: Outgoing = Outgoing::new()).unwrap();

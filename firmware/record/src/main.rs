@@ -87,7 +87,8 @@ fn record(g: &exo_runtime::CheckedGains, ticks: u32) -> (Vec<u8>, Checksum, u32,
     let mut nodes = WorldNodes::new(g);
     let mut bytes = Vec::new();
     let mut writer = Writer::new(|b: &[u8]| bytes.extend_from_slice(b), ticks, TICK_US);
-    let mut legs = [LegRuntime::new(g, ControllerKind::Markovian), LegRuntime::new(g, ControllerKind::Markovian)];
+    let bus = exo_runtime::bus::BusGains::check(g).expect("the QEMU check's artifact passes the bus's rules");
+    let mut legs = [LegRuntime::new(bus, ControllerKind::Markovian), LegRuntime::new(bus, ControllerKind::Markovian)];
     let [left, right] = &mut legs;
     let mut runtime = Bilateral::new(g, [left, right]);
     let mut sum = Checksum::default();
@@ -137,7 +138,8 @@ fn sign(artifact: &[u8]) -> Vec<u8> {
 /// The replay the QEMU check runs, on the host; its telemetry stream into `telemetry`.
 fn replay(g: &exo_runtime::CheckedGains, bytes: &[u8], telemetry: &mut Vec<u8>) -> Checksum {
     let rec = Recording::parse(bytes).expect("the recording just written parses");
-    let mut legs = [LegRuntime::new(g, ControllerKind::Markovian), LegRuntime::new(g, ControllerKind::Markovian)];
+    let bus = exo_runtime::bus::BusGains::check(g).expect("the QEMU check's artifact passes the bus's rules");
+    let mut legs = [LegRuntime::new(bus, ControllerKind::Markovian), LegRuntime::new(bus, ControllerKind::Markovian)];
     let [left, right] = &mut legs;
     let mut runtime = Bilateral::new(g, [left, right]);
     let mut sum = Checksum::default();

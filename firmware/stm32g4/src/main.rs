@@ -57,6 +57,7 @@ use embassy_time::{Duration, Instant, Ticker};
 use exo_firmware::{telemetry, Bilateral, Outgoing};
 use exo_runtime::bus::canopen::RawFrame;
 use exo_runtime::bus::leg::LegRuntime;
+use exo_runtime::bus::BusGains;
 use exo_runtime::core::artifact::{self, ArtifactError};
 use exo_runtime::core::control::ControllerKind;
 use exo_runtime::core::partition::{self, PartitionError};
@@ -143,6 +144,8 @@ fn partition() -> &'static [u8] {
 enum Refusal {
     Partition(PartitionError),
     Artifact(ArtifactError),
+    /// The bus's identifier rules (`exo_runtime::bus::ids`).
+    Bus(exo_runtime::core::rules::Violation),
 }
 
 /// The refusal in words, formatted by defmt on the host: `core::fmt`'s
@@ -210,12 +213,13 @@ impl defmt::Format for Refusal {
                 }
                 _ => write!(f, "artifact refused"),
             },
+            Self::Bus(v) => write!(f, "artifact refused: its bus configuration: `{=str}`: {=str}", v.field, v.rule),
         }
     }
 }
 
 /// The artifact of the partition, checked as exo-run checks it, in a static.
-fn load() -> Result<&'static CheckedGains, Refusal> {
+fn load() -> Result<BusGains<'static>, Refusal> {
     let bytes = partition::artifact_in(partition()).map_err(Refusal::Partition)?;
     let origin = artifact::open(bytes).map_err(Refusal::Artifact)?.origin;
     if TRUSTED_KEYS.is_empty() {
@@ -225,7 +229,7 @@ fn load() -> Result<&'static CheckedGains, Refusal> {
     }
     let slot = GAINS.init(None);
     let gains = exo_runtime::core::gains::decode_into(bytes, slot).map_err(Refusal::Artifact)?;
-    Ok(gains)
+    BusGains::check(gains).map_err(Refusal::Bus)
 }
 
 /// A refused artifact: no bus is started, the reason is logged forever.
@@ -287,10 +291,11 @@ fn start_bus(mut bus: can::CanConfigurator<'static>, bitrate: u32) -> (CanTx<'st
 #[cortex_m_rt::entry]
 fn main() -> ! {
     let p = embassy_stm32::init(clocks());
-    let gains = match load() {
-        Ok(g) => g,
+    let bus = match load() {
+        Ok(b) => b,
         Err(why) => refuse(why),
     };
+    let gains = bus.gains();
     info!("artifact accepted: subject {}, {} modes, T_s = {} s", gains.subject.as_str(), gains.modes.len(), gains.ts_s);
     let bitrate = gains.can.bitrate;
     let left = start_bus(can::CanConfigurator::new(p.FDCAN1, p.PA11, p.PA12, Irqs), bitrate);
@@ -311,8 +316,8 @@ fn main() -> ! {
     interrupt::DMA1_CHANNEL2.set_priority(Priority::P3);
 
     // One leg at a time (see `Bilateral`): the stack holds one, not both.
-    let left_leg = LEFT_LEG.init(LegRuntime::new(gains, ControllerKind::Markovian));
-    let right_leg = RIGHT_LEG.init(LegRuntime::new(gains, ControllerKind::Markovian));
+    let left_leg = LEFT_LEG.init(LegRuntime::new(bus, ControllerKind::Markovian));
+    let right_leg = RIGHT_LEG.init(LegRuntime::new(bus, ControllerKind::Markovian));
     let runtime = LEGS_RUNTIME.init(Bilateral::new(gains, [left_leg, right_leg]));
     let out = OUTGOING.init(Outgoing::new());
     interrupt::UART4.set_priority(Priority::P0);

@@ -1,9 +1,13 @@
 //! The identifier rules of a bus configuration: every frame the leg's bus
 //! carries has its own 11-bit identifier, and none is NMT (0x000) or SYNC
-//! (0x080). One definition, applied by the compiler and the loader.
+//! (0x080). One definition, applied by the compiler and by every leg's bus
+//! when it is built: a leg's bus takes [`BusGains`], gains whose identifiers
+//! passed, so no shell can put a bus on the wire without this check. The
+//! runtime's core knows nothing of these rules.
 
 use super::canopen::{COB_EMCY, COB_HEARTBEAT, COB_RPDO1, COB_SDO_RX, COB_SDO_TX, COB_SYNC, COB_TPDO1, COB_TPDO2};
 use super::sensors::ACC_ID_OFFSET;
+use crate::core::gains::CheckedGains;
 use crate::core::rules::{Check, Violation};
 use crate::core::settings::CanConfig;
 
@@ -52,6 +56,23 @@ pub fn validate(can: &CanConfig) -> Check {
             field,
             rule: "identifier out of the 11-bit range, NMT (0x000) or SYNC (0x080), or used twice (sensor frames, each IMU's gyro id + 0x10, the F/T id + 1, the drive's COB-IDs 0x080/0x180/0x200/0x280/0x580/0x600/0x700 + node id, the runtime's heartbeat 0x700 + master id)",
         }),
+    }
+}
+
+/// Gains whose bus configuration passed [`validate`]: what a leg's bus is
+/// built from ([`crate::bus::leg::LegBus::new`]).
+#[derive(Debug, Clone, Copy)]
+pub struct BusGains<'g>(&'g CheckedGains);
+
+impl<'g> BusGains<'g> {
+    /// The gains, if every identifier their bus needs is its own.
+    pub fn check(gains: &'g CheckedGains) -> Result<Self, Violation> {
+        validate(&gains.can)?;
+        Ok(Self(gains))
+    }
+
+    pub fn gains(self) -> &'g CheckedGains {
+        self.0
     }
 }
 

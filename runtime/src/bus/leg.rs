@@ -6,6 +6,7 @@
 
 use crate::bus::canopen::{rad_s_of_rpm, RawFrame};
 use crate::bus::drive::{Drive, Link, FRAMES_PER_TICK};
+use crate::bus::ids::BusGains;
 use crate::bus::sensors::{decode_link, decode_triple, ImuAssembler, TORQUE_SCALE};
 use crate::core::gains::CheckedGains;
 use crate::core::settings::CanConfig;
@@ -43,7 +44,8 @@ pub struct LegBus {
 
 impl LegBus {
     #[inline(always)]
-    pub fn new(g: &CheckedGains) -> Self {
+    pub fn new(g: BusGains) -> Self {
+        let g = g.gains();
         Self {
             drive: Drive::new(&g.can, g.limits.max_motor_velocity_rad_s, g.limits.max_motor_slew_rad_s2),
             can: g.can,
@@ -131,7 +133,7 @@ pub struct LegRuntime {
 impl LegRuntime {
     // Inlined: built straight into its caller's place (a microcontroller's static), not copied there (the firmware's 4 KB stack).
     #[inline(always)]
-    pub fn new(g: &CheckedGains, kind: crate::core::control::ControllerKind) -> Self {
+    pub fn new(g: BusGains, kind: crate::core::control::ControllerKind) -> Self {
         Self { leg: crate::core::tick::Leg::new(kind), bus: LegBus::new(g) }
     }
 

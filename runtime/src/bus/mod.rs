@@ -9,3 +9,5 @@ pub mod drive;
 pub mod ids;
 pub mod leg;
 pub mod sensors;
+
+pub use ids::BusGains;

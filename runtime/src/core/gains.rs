@@ -146,7 +146,6 @@ impl Gains {
     /// Every rule of the body; the first one broken.
     pub fn validate(&self) -> Check {
         validate_sections(self.ts_s, &self.outer, &self.estimator, &self.gait, &self.limits, &self.can, &self.pid)?;
-        crate::bus::ids::validate(&self.can)?;
         validate_modes(self.modes.iter().map(|m| m.name.as_str()), &self.phase_modes)?;
         let n = self.modes.len();
         require("chain", self.chain.len() == n, "must have one row per mode")?;

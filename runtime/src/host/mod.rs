@@ -22,6 +22,7 @@ pub mod stream;
 use crate::bus::canopen::{self, RawFrame};
 use crate::bus::drive::{DriveFault, Link, StopOutcome, FRAMES_PER_TICK};
 use crate::bus::leg::LegRuntime;
+use crate::bus::BusGains;
 use crate::core::control::ControllerKind;
 use crate::core::gains::CheckedGains;
 use crate::core::supervisor::{Operator, Reason, State};
@@ -123,12 +124,13 @@ impl<'g> Session<'g> {
     /// A session for `legs` legs (one port each, at most [`LEGS`]) with the
     /// controller `kind`. With `dry_run` the drives are configured and
     /// started but never enabled.
-    pub fn new(gains: &'g CheckedGains, legs: usize, kind: ControllerKind, dry_run: bool) -> Self {
+    pub fn new(bus: BusGains<'g>, legs: usize, kind: ControllerKind, dry_run: bool) -> Self {
+        let gains = bus.gains();
         let legs = legs.min(LEGS);
         let limit_rpm = canopen::rpm_setpoint(gains.limits.max_motor_velocity_rad_s, gains.limits.max_motor_velocity_rad_s).unsigned_abs();
         Self {
             gains,
-            legs: (0..legs).map(|_| LegRuntime::new(gains, kind)).collect(),
+            legs: (0..legs).map(|_| LegRuntime::new(bus, kind)).collect(),
             seen: std::vec![Seen::default(); legs],
             dry_run,
             stopping_since: None,

@@ -282,6 +282,7 @@ fn run(args: &Args) -> Result<bool, String> {
         }
     }
     let gains = decoded.gains;
+    let bus = exo_runtime::bus::BusGains::check(&gains).map_err(|v| format!("{shown}: its bus configuration is refused: {v}"))?;
     if gains.actuator.simulation_only {
         return Err(format!(
             "{shown}: the artifact is marked for simulation only (actuator.simulation_only: its limits or its gait exceed {} on {}); build one from a subject file the feasibility check accepts",
@@ -344,7 +345,7 @@ fn run(args: &Args) -> Result<bool, String> {
             Err(e) => say!("exo-run: SCHED_FIFO NOT set ({e}; needs CAP_SYS_NICE or root); running at normal priority"),
         }
     }
-    let mut session = Session::new(&gains, ports.len(), kind, args.dry_run);
+    let mut session = Session::new(bus, ports.len(), kind, args.dry_run);
     let mut jitter = Jitter::default();
     let start_ns = monotonic_ns();
     let end_us = args.seconds.map(|s| (s * 1e6) as u64);
