@@ -245,10 +245,10 @@ impl Fault {
 
     pub fn name(&self) -> String {
         match self {
-            Fault::Dropout(s) => format!("dropout {s:?}"),
-            Fault::Frozen(s) => format!("frozen {s:?}"),
-            Fault::NonFinite(s) => format!("NaN {s:?}"),
-            Fault::Spike(s) => format!("spike {s:?}"),
+            Fault::Dropout(s) => format!("dropout {s}"),
+            Fault::Frozen(s) => format!("frozen {s}"),
+            Fault::NonFinite(s) => format!("NaN {s}"),
+            Fault::Spike(s) => format!("spike {s}"),
             Fault::DriveFault => "drive fault".into(),
             Fault::GaitStops => "gait stops".into(),
             Fault::Jerk => "wearer jerks 0.5 rad".into(),
@@ -268,9 +268,9 @@ impl Fault {
             Fault::DelayBurst(n) => format!("delay burst +{n} tick{} 0.25 s", if *n == 1 { "" } else { "s" }),
             Fault::MissedDeadline => "missed deadline (1/s, 5×)".into(),
             Fault::Jitter => "tick jitter ±2 ms".into(),
-            Fault::GyroBias(s, m) => format!("gyro bias {:.2} rad/s {s:?}", *m as f64 / 1000.0),
-            Fault::AccelerometerStuck(s) => format!("accelerometer stuck {s:?}"),
-            Fault::AccelerometerSaturated(s) => format!("accelerometer at 16 g {s:?}"),
+            Fault::GyroBias(s, m) => format!("gyro bias {:.2} rad/s {s}", *m as f64 / 1000.0),
+            Fault::AccelerometerStuck(s) => format!("accelerometer stuck {s}"),
+            Fault::AccelerometerSaturated(s) => format!("accelerometer at 16 g {s}"),
             Fault::Nothing => "no fault (the healthy twin)".into(),
         }
     }

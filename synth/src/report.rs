@@ -59,7 +59,7 @@ pub fn structure_report(s: &Subject, a: &Analysis, verbose: bool) -> String {
     let w = &mut out;
     let _ = writeln!(
         w,
-        "subject `{}`: {:?} model, {} modes ({}), T_s = {} ms",
+        "subject `{}`: {} model, {} modes ({}), T_s = {} ms",
         s.subject,
         s.model.variant,
         s.n_modes(),
@@ -111,7 +111,7 @@ pub fn proof_report(d: &Design, verbose: bool) -> String {
     }
     let _ = writeln!(
         w,
-        "regulator: {:?}, μ = {}, α = {}, {} iterations, block-system condition ≤ {:.1e}",
+        "regulator: {}, μ = {}, α = {}, {} iterations, block-system condition ≤ {:.1e}",
         d.method, d.mu, s.robust.alpha, d.solution.iterations, d.solution.condition_estimate
     );
     if let (Some(delay), Some(at)) = (d.analysis.phys[0].delay, d.analysis.phys[0].at_design_point(s).delay) {

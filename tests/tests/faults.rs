@@ -61,9 +61,9 @@ fn every_injected_fault_reaches_the_safe_state_in_time_for_its_reason_and_no_com
         assert!(r.reasons_match, "{}: stopped for {:?}, expected one of {:?}", r.fault, r.reasons, r.expected);
         let bound = if r.fault.starts_with("dropout") || r.fault.starts_with("shank IMU acc") {
             stale
-        } else if r.fault.starts_with("frozen ForceTorque") {
+        } else if r.fault.starts_with("frozen F/T sensor") {
             frozen_ft
-        } else if r.fault.starts_with("frozen LinkEncoder") {
+        } else if r.fault.starts_with("frozen link encoder") {
             // The knee and the wheel must move past the frozen check's bound:
             // within a stride (the knee swings in every one).
             (g.gait_demand.stride_s as f64 / ts).ceil()

@@ -24,6 +24,17 @@ pub enum ModelVariant {
     Physical,
 }
 
+impl core::fmt::Display for ModelVariant {
+    /// As the subject file spells it (`model.variant`), with what it is.
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            ModelVariant::Derived => "derived (eqs. 1-7, the paper's closure)",
+            ModelVariant::Appendix => "appendix (the Appendix's matrices as printed)",
+            ModelVariant::Physical => "physical (eqs. 1-5, Newton's third law at the cuff)",
+        })
+    }
+}
+
 /// The wearer's body (the simulated wearer's segments and the feasibility
 /// check's thigh come from it: [`crate::core::normative::Segments::winter`]).
 #[derive(Default, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -71,6 +82,16 @@ pub enum Method {
     Rlqr,
     /// Nominal MJLS LQR (coupled Riccati), certified against the same uncertainty.
     Lqr,
+}
+
+impl core::fmt::Display for Method {
+    /// As the subject file spells it (`robust.method`), with what it is.
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Method::Rlqr => "rlqr (robust LQR, Algorithm 3)",
+            Method::Lqr => "lqr (nominal MJLS LQR)",
+        })
+    }
 }
 
 /// K_d of eq. (18): the paper's `B_h / B_a` of each mode, or one value.
