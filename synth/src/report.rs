@@ -59,7 +59,7 @@ pub fn structure_report(s: &Subject, a: &Analysis, verbose: bool) -> String {
     let w = &mut out;
     let _ = writeln!(
         w,
-        "subject `{}`: {} model, {} modes ({}), T_s = {} ms",
+        "subject `{}`: model {}, {} modes ({}), T_s = {} ms",
         s.subject,
         s.model.variant,
         s.n_modes(),
