@@ -102,16 +102,22 @@ fn instructions_per_count_milli() -> u64 {
 /// the reason and exit. Its own frame: the decode's stack is measured, not
 /// added to the replay's.
 #[inline(never)]
-fn load() -> BusGains<'static> {
+fn load() -> &'static exo_runtime::CheckedGains {
     let slot = cortex_m::singleton!(: Option<exo_runtime::CheckedGains> = None).unwrap();
     // black_box: the bytes are not constants to the compiler, as a partition in flash is not.
-    let gains = match exo_runtime::core::gains::decode_into(core::hint::black_box(GAINS), slot) {
+    match exo_runtime::core::gains::decode_into(core::hint::black_box(GAINS), slot) {
         Ok(g) => g,
         Err(e) => {
             hprintln!("firmware: artifact refused: {}", e);
             finish(false)
         }
-    };
+    }
+}
+
+/// The bus's identifier rules on the decoded gains; on a refusal the reason
+/// and exit. Its own frame, after the decode's (not on top of it).
+#[inline(never)]
+fn on_the_bus(gains: &'static exo_runtime::CheckedGains) -> BusGains<'static> {
     match BusGains::check(gains) {
         Ok(bus) => bus,
         Err(v) => {
@@ -142,7 +148,8 @@ fn main() -> ! {
     let per_count = instructions_per_count_milli();
     let instructions = |counts: u64| counts * per_count / 1000;
 
-    let (bus, decode_counts) = timed(load);
+    let (gains, decode_counts) = timed(load);
+    let bus = on_the_bus(gains);
     // The peak of each stage, the stack painted again before the next.
     let stack_decode = stack_used();
     paint_stack();
