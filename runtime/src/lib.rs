@@ -27,4 +27,4 @@ pub mod core;
 pub mod host;
 
 pub use crate::core::artifact::ArtifactError;
-pub use crate::core::gains::{decode, encode, CheckedGains, Gains};
+pub use crate::core::gains::{decode, encode, CheckedGains, Gains, LoadError};

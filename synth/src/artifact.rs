@@ -3,9 +3,10 @@
 
 use crate::design::Design;
 use crate::model::STATE_NAMES;
-use exo_runtime::core::artifact::{ArtifactError, MAX_ARTIFACT_LEN};
+use exo_runtime::core::artifact::MAX_ARTIFACT_LEN;
 use exo_runtime::core::gains::{self as rt, CheckedGains, Gains, MAX_MODES};
 use exo_runtime::core::rules::Violation;
+use exo_runtime::LoadError;
 
 /// Round to `digits` significant decimal digits, up or down. Certificate
 /// figures come from eigen-solvers and an SDP whose last bits may differ
@@ -97,9 +98,9 @@ pub fn gains(d: &Design) -> Result<CheckedGains, Violation> {
     CheckedGains::new(gains)
 }
 
-/// The artifact bytes of a design.
-pub fn encode(d: &Design) -> Result<Vec<u8>, ArtifactError> {
-    let g = gains(d)?;
+/// The artifact bytes of a design: a rule the gains break, or the container's refusal.
+pub fn encode(d: &Design) -> Result<Vec<u8>, LoadError> {
+    let g = gains(d).map_err(LoadError::Invalid)?;
     let mut buf = vec![0u8; MAX_ARTIFACT_LEN];
     let len = rt::encode(&g, &d.proofs.carried.section, &d.subject.digest(), &mut buf)?;
     buf.truncate(len);

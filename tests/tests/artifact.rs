@@ -3,6 +3,7 @@
 
 use exo_runtime::core::artifact::{ArtifactError, FORMAT_MAJOR, HEADER_LEN, MAX_ARTIFACT_LEN};
 use exo_runtime::core::gains;
+use exo_runtime::LoadError;
 use exo_synth::params::Subject;
 use std::path::Path;
 
@@ -52,18 +53,20 @@ fn every_kind_of_damage_has_its_own_error() {
     let good = paper_bytes();
     assert!(gains::decode(&good).is_ok());
 
-    assert!(matches!(gains::decode(&good[..10]), Err(ArtifactError::TooShort { len: 10 })));
-    assert!(matches!(gains::decode(&vec![0u8; MAX_ARTIFACT_LEN + 1]), Err(ArtifactError::TooLong { .. })));
+    assert!(matches!(gains::decode(&good[..10]), Err(LoadError::Artifact(ArtifactError::TooShort { len: 10 }))));
+    assert!(matches!(gains::decode(&vec![0u8; MAX_ARTIFACT_LEN + 1]), Err(LoadError::Artifact(ArtifactError::TooLong { .. }))));
 
     let mut b = good.clone();
     b[0] = b'X';
     reseal(&mut b);
-    assert_eq!(gains::decode(&b), Err(ArtifactError::BadMagic));
+    assert_eq!(gains::decode(&b), Err(LoadError::Artifact(ArtifactError::BadMagic)));
 
     let mut b = good.clone();
     b[8..10].copy_from_slice(&(FORMAT_MAJOR + 1).to_le_bytes());
     reseal(&mut b);
-    assert!(matches!(gains::decode(&b), Err(ArtifactError::UnsupportedVersion { major, .. }) if major == FORMAT_MAJOR + 1));
+    assert!(
+        matches!(gains::decode(&b), Err(LoadError::Artifact(ArtifactError::UnsupportedVersion { major, .. })) if major == FORMAT_MAJOR + 1)
+    );
 
     let mut b = good.clone();
     b[10] ^= 1; // a newer minor version still decodes
@@ -73,12 +76,12 @@ fn every_kind_of_damage_has_its_own_error() {
     let mut b = good.clone();
     b[12] ^= 1;
     reseal(&mut b);
-    assert!(matches!(gains::decode(&b), Err(ArtifactError::LengthMismatch { .. })));
+    assert!(matches!(gains::decode(&b), Err(LoadError::Artifact(ArtifactError::LengthMismatch { .. }))));
 
     let mut b = good.clone();
     let last = b.len() - 1;
     b[last] ^= 0x80;
-    assert!(matches!(gains::decode(&b), Err(ArtifactError::BadChecksum { .. })));
+    assert!(matches!(gains::decode(&b), Err(LoadError::Artifact(ArtifactError::BadChecksum { .. }))));
 
     let mut b = good.clone();
     b.truncate(b.len() - 5);
@@ -95,7 +98,7 @@ fn non_finite_and_out_of_range_values_are_refused_even_with_a_valid_checksum() {
     let mut b = good.clone();
     b[pos..pos + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     reseal(&mut b);
-    assert!(matches!(gains::decode(&b), Err(ArtifactError::Invalid(v)) if v.field == "modes.k"));
+    assert!(matches!(gains::decode(&b), Err(LoadError::Invalid(v)) if v.field == "modes.k"));
 
     // Out-of-range values cannot even become checked gains: a chain row
     // that no longer sums to one, a certificate that does not prove

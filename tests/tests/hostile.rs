@@ -8,6 +8,7 @@ use exo_runtime::core::artifact::{self, ArtifactError, Origin, MAX_ARTIFACT_LEN}
 use exo_runtime::core::gains::{self, Gains};
 use exo_runtime::core::proof::{ModeProof, ProofError, ProofHeader};
 use exo_runtime::core::settings::DerivativeGain;
+use exo_runtime::LoadError;
 
 fn paper_bytes() -> Vec<u8> {
     std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.gains")).unwrap()
@@ -36,16 +37,16 @@ fn craft(g: &Gains, proof: &[u8], digest: &[u8; 32]) -> Vec<u8> {
 }
 
 /// The artifact with `edit` applied to its body, decoded.
-fn edited(edit: impl FnOnce(&mut Gains)) -> Result<gains::CheckedGains, ArtifactError> {
+fn edited(edit: impl FnOnce(&mut Gains)) -> Result<gains::CheckedGains, LoadError> {
     let (mut g, proof, digest) = parts();
     edit(&mut g);
     gains::decode(&craft(&g, &proof, &digest))
 }
 
 /// The field a refusal names.
-fn refused_field(r: Result<gains::CheckedGains, ArtifactError>) -> &'static str {
+fn refused_field(r: Result<gains::CheckedGains, LoadError>) -> &'static str {
     match r {
-        Err(ArtifactError::Invalid(v)) => v.field,
+        Err(LoadError::Invalid(v)) => v.field,
         other => panic!("expected a rule violation, got {other:?}"),
     }
 }
@@ -80,13 +81,13 @@ fn changed_gains_fail_the_load_time_proof() {
     // Sign-flipped gains: every number in range, so only the proof can tell.
     // (40ed771 ran them: 8000 rad/s in 11 ticks.)
     let r = edited(|g| g.modes.iter_mut().for_each(|m| m.k.iter_mut().for_each(|k| *k = -*k)));
-    assert!(matches!(r, Err(ArtifactError::Unproven(ProofError::Fails { .. }))), "{r:?}");
+    assert!(matches!(r, Err(LoadError::Unproven(ProofError::Fails { .. }))), "{r:?}");
     // Subtler: the τ_i gain of one mode ×20; the others untouched.
     let r = edited(|g| g.modes[2].k[2] *= 20.0);
-    assert!(matches!(r, Err(ArtifactError::Unproven(ProofError::Fails { mode: 2, .. }))), "{r:?}");
+    assert!(matches!(r, Err(LoadError::Unproven(ProofError::Fails { mode: 2, .. }))), "{r:?}");
     // A gain on an absolute angle, a state the proof leaves out.
     let r = edited(|g| g.modes[1].k[4] = 1.0);
-    assert_eq!(r.unwrap_err(), ArtifactError::Unproven(ProofError::GainOutsideProof { mode: 1, state: 4 }));
+    assert_eq!(r.unwrap_err(), LoadError::Unproven(ProofError::GainOutsideProof { mode: 1, state: 4 }));
     // Huge gains are refused by the rule before the proof.
     assert_eq!(refused_field(edited(|g| g.modes[0].k[0] = 3e38)), "modes.k");
 }
@@ -98,7 +99,7 @@ fn a_forged_certificate_fails_whatever_it_claims() {
     g.certificate.mss_spectral_radius = 0.0;
     g.certificate.mss_spectral_radius_f32 = 0.0;
     g.modes.iter_mut().for_each(|m| m.k.iter_mut().for_each(|k| *k = -*k));
-    assert!(matches!(gains::decode(&craft(&g, &proof, &digest)), Err(ArtifactError::Unproven(_))));
+    assert!(matches!(gains::decode(&craft(&g, &proof, &digest)), Err(LoadError::Unproven(_))));
     // An uncertainty scale of 3e38 is out of its range.
     assert_eq!(refused_field(edited(|g| g.certificate.uncertainty_scale = 3e38)), "certificate.uncertainty_scale");
 
@@ -110,22 +111,22 @@ fn a_forged_certificate_fails_whatever_it_claims() {
         m.p = (0..n).flat_map(|r| (r..n).map(move |c| if r == c { 1.0 } else { 0.0 })).collect();
     }
     let r = gains::decode(&craft(&g, &proof_bytes(&h, &records), &digest));
-    assert!(matches!(r, Err(ArtifactError::Unproven(ProofError::Fails { .. }))), "P̂ = I is no certificate here: {r:?}");
+    assert!(matches!(r, Err(LoadError::Unproven(ProofError::Fails { .. }))), "P̂ = I is no certificate here: {r:?}");
     // Scaled towards zero it proves nothing either (δ relative to P̂ ⪯ I).
     let (h, mut records) = proof_records(&proof, g.modes.len());
     records.iter_mut().for_each(|m| m.p.iter_mut().for_each(|v| *v *= 1e-9));
     let r = gains::decode(&craft(&g, &proof_bytes(&h, &records), &digest));
-    assert!(matches!(r, Err(ArtifactError::Unproven(ProofError::Fails { .. }))), "{r:?}");
+    assert!(matches!(r, Err(LoadError::Unproven(ProofError::Fails { .. }))), "{r:?}");
     // Scaled up past P̂ ⪯ I.
     let (h, mut records) = proof_records(&proof, g.modes.len());
     records.iter_mut().for_each(|m| m.p.iter_mut().for_each(|v| *v *= 1e3));
-    assert!(matches!(gains::decode(&craft(&g, &proof_bytes(&h, &records), &digest)), Err(ArtifactError::Unproven(ProofError::Shape(_)))));
+    assert!(matches!(gains::decode(&craft(&g, &proof_bytes(&h, &records), &digest)), Err(LoadError::Unproven(ProofError::Shape(_)))));
     // The model changed to suit the flipped gains is caught by the origin
     // (signature), not here; without the proof section nothing loads.
-    assert_eq!(gains::decode(&craft(&g, &[], &digest)).unwrap_err(), ArtifactError::Unproven(ProofError::Malformed));
+    assert_eq!(gains::decode(&craft(&g, &[], &digest)).unwrap_err(), LoadError::Unproven(ProofError::Malformed));
     let mut long = proof.clone();
     long.push(0);
-    assert_eq!(gains::decode(&craft(&g, &long, &digest)).unwrap_err(), ArtifactError::Unproven(ProofError::Malformed));
+    assert_eq!(gains::decode(&craft(&g, &long, &digest)).unwrap_err(), LoadError::Unproven(ProofError::Malformed));
 }
 
 #[test]
@@ -140,7 +141,7 @@ fn modes_must_agree_with_the_detector_and_be_named_plainly() {
     g.chain[0] = [0.0; 8];
     g.chain[0][0] = 1.0;
     // Every rule holds now; the proof section still has five modes.
-    assert_eq!(gains::decode(&craft(&g, &proof, &digest)).unwrap_err(), ArtifactError::Unproven(ProofError::Malformed));
+    assert_eq!(gains::decode(&craft(&g, &proof, &digest)).unwrap_err(), LoadError::Unproven(ProofError::Malformed));
 
     // Names reversed: LR's gains would run in TSW.
     assert_eq!(
@@ -236,25 +237,28 @@ fn origin_is_checked_against_the_trusted_keys() {
     assert!(gains::decode_trusted(&good, &trusted).is_ok());
     assert_eq!(gains::decode_parts(&good).unwrap().origin, Origin::SignedBy(*lab.pk));
     // Unsigned, foreign, and a signature stripped: each refused with its reason.
-    assert_eq!(gains::decode_trusted(&unsigned, &trusted).unwrap_err(), ArtifactError::Unsigned);
-    assert_eq!(gains::decode_trusted(&signed(&unsigned, &other), &trusted).unwrap_err(), ArtifactError::UntrustedKey(*other.pk));
-    assert_eq!(gains::decode_trusted(&good[..unsigned.len()], &trusted).unwrap_err(), ArtifactError::Unsigned);
-    assert_eq!(gains::decode_trusted(&good, &[]).unwrap_err(), ArtifactError::UntrustedKey(*lab.pk));
+    assert_eq!(gains::decode_trusted(&unsigned, &trusted).unwrap_err(), LoadError::Artifact(ArtifactError::Unsigned));
+    assert_eq!(
+        gains::decode_trusted(&signed(&unsigned, &other), &trusted).unwrap_err(),
+        LoadError::Artifact(ArtifactError::UntrustedKey(*other.pk))
+    );
+    assert_eq!(gains::decode_trusted(&good[..unsigned.len()], &trusted).unwrap_err(), LoadError::Artifact(ArtifactError::Unsigned));
+    assert_eq!(gains::decode_trusted(&good, &[]).unwrap_err(), LoadError::Artifact(ArtifactError::UntrustedKey(*lab.pk)));
     // A changed signature, or a key swapped in, is damage everywhere (even untrusted).
     let last = good.len() - 1;
     let mut b = good.clone();
     b[last] ^= 1;
-    assert_eq!(gains::decode(&b).unwrap_err(), ArtifactError::BadSignature);
+    assert_eq!(gains::decode(&b).unwrap_err(), LoadError::Artifact(ArtifactError::BadSignature));
     let mut b = good.clone();
     b[unsigned.len()..unsigned.len() + 32].copy_from_slice(&*other.pk);
-    assert_eq!(gains::decode(&b).unwrap_err(), ArtifactError::BadSignature);
+    assert_eq!(gains::decode(&b).unwrap_err(), LoadError::Artifact(ArtifactError::BadSignature));
     // A body changed after signing, its CRC made valid again: the signature covers it.
     let mut b = good.clone();
     b[100] ^= 0x10;
     let end = unsigned.len() - 4;
     let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI).checksum(&b[..end]);
     b[end..end + 4].copy_from_slice(&crc.to_le_bytes());
-    assert_eq!(gains::decode(&b).unwrap_err(), ArtifactError::BadSignature);
+    assert_eq!(gains::decode(&b).unwrap_err(), LoadError::Artifact(ArtifactError::BadSignature));
     // Signing twice is refused (one signature per artifact).
     let mut twice = good.clone();
     twice.resize(good.len() + artifact::SIGNATURE_LEN, 0);

@@ -55,7 +55,7 @@ proptest! {
         match exo_runtime::decode(&buf[..n]) {
             Ok(back) => prop_assert_eq!(back, g),
             Err(e) => {
-                prop_assert!(matches!(e, exo_runtime::ArtifactError::Unproven(_)), "{:?}", e);
+                prop_assert!(matches!(e, exo_runtime::LoadError::Unproven(_)), "{:?}", e);
                 prop_assert!(scale == 1.0, "gains scaled by {} from the proved ones must still be proved", scale);
             }
         }

@@ -60,6 +60,7 @@ use exo_runtime::bus::leg::LegRuntime;
 use exo_runtime::bus::BusGains;
 use exo_runtime::core::artifact::{self, ArtifactError};
 use exo_runtime::core::control::ControllerKind;
+use exo_runtime::core::gains::LoadError;
 use exo_runtime::core::partition::{self, PartitionError};
 use exo_runtime::core::supervisor::Operator;
 use exo_runtime::core::tick::LEGS;
@@ -143,7 +144,7 @@ fn partition() -> &'static [u8] {
 #[derive(Clone, Copy)]
 enum Refusal {
     Partition(PartitionError),
-    Artifact(ArtifactError),
+    Artifact(LoadError),
     /// The bus's identifier rules (`exo_runtime::bus::ids`).
     Bus(exo_runtime::core::rules::Violation),
 }
@@ -166,7 +167,7 @@ impl defmt::Format for Refusal {
                 declared,
                 partition
             ),
-            Self::Artifact(e) => match e {
+            Self::Artifact(LoadError::Artifact(e)) => match e {
                 ArtifactError::TooShort { len } => write!(f, "artifact too short: {=usize} bytes", len),
                 ArtifactError::TooLong { len } => write!(f, "artifact too long: {=usize} bytes", len),
                 ArtifactError::BadMagic => write!(f, "not a gain artifact (bad magic)"),
@@ -186,25 +187,6 @@ impl defmt::Format for Refusal {
                     write!(f, "artifact signature does not verify: the bytes were changed after signing")
                 }
                 ArtifactError::Malformed => write!(f, "artifact body is malformed"),
-                ArtifactError::Invalid(v) => write!(f, "artifact refused: `{=str}`: {=str}", v.field, v.rule),
-                ArtifactError::Unproven(ProofError::Malformed) => {
-                    write!(f, "artifact refused: the carried design model and certificate are missing or malformed")
-                }
-                ArtifactError::Unproven(ProofError::Shape(why)) => {
-                    write!(f, "artifact refused: the carried design model does not fit the gains: {=str}", why)
-                }
-                ArtifactError::Unproven(ProofError::GainOutsideProof { mode, state }) => write!(
-                    f,
-                    "artifact refused: mode {=usize}: the gain on state {=usize} is not 0, but that state is outside the proof",
-                    mode,
-                    state
-                ),
-                ArtifactError::Unproven(ProofError::Fails { mode, inequality }) => write!(
-                    f,
-                    "artifact refused: mode {=usize}: the load-time proof fails ({=str}): the shipped gains are not proved mean-square stable on the carried model",
-                    mode,
-                    inequality
-                ),
                 ArtifactError::Unsigned => {
                     write!(f, "artifact is not signed, and this controller runs only artifacts signed by a trusted key")
                 }
@@ -213,6 +195,26 @@ impl defmt::Format for Refusal {
                 }
                 _ => write!(f, "artifact refused"),
             },
+            Self::Artifact(LoadError::Invalid(v)) => write!(f, "artifact refused: `{=str}`: {=str}", v.field, v.rule),
+            Self::Artifact(LoadError::Unproven(ProofError::Malformed)) => {
+                    write!(f, "artifact refused: the carried design model and certificate are missing or malformed")
+                }
+            Self::Artifact(LoadError::Unproven(ProofError::Shape(why))) => {
+                    write!(f, "artifact refused: the carried design model does not fit the gains: {=str}", why)
+                }
+            Self::Artifact(LoadError::Unproven(ProofError::GainOutsideProof { mode, state })) => write!(
+                    f,
+                    "artifact refused: mode {=usize}: the gain on state {=usize} is not 0, but that state is outside the proof",
+                    mode,
+                    state
+                ),
+            Self::Artifact(LoadError::Unproven(ProofError::Fails { mode, inequality })) => write!(
+                    f,
+                    "artifact refused: mode {=usize}: the load-time proof fails ({=str}): the shipped gains are not proved mean-square stable on the carried model",
+                    mode,
+                    inequality
+                ),
+
             Self::Bus(v) => write!(f, "artifact refused: its bus configuration: `{=str}`: {=str}", v.field, v.rule),
         }
     }
@@ -221,11 +223,12 @@ impl defmt::Format for Refusal {
 /// The artifact of the partition, checked as exo-run checks it, in a static.
 fn load() -> Result<BusGains<'static>, Refusal> {
     let bytes = partition::artifact_in(partition()).map_err(Refusal::Partition)?;
-    let origin = artifact::open(bytes).map_err(Refusal::Artifact)?.origin;
+    let container = |e: ArtifactError| Refusal::Artifact(LoadError::Artifact(e));
+    let origin = artifact::open(bytes).map_err(container)?.origin;
     if TRUSTED_KEYS.is_empty() {
         warn!("development build (no EXO_TRUSTED_KEYS): an unsigned artifact runs");
     } else {
-        origin.require_trusted(TRUSTED_KEYS).map_err(Refusal::Artifact)?;
+        origin.require_trusted(TRUSTED_KEYS).map_err(container)?;
     }
     let slot = GAINS.init(None);
     let gains = exo_runtime::core::gains::decode_into(bytes, slot).map_err(Refusal::Artifact)?;

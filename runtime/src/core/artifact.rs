@@ -42,7 +42,10 @@ pub const MAX_ARTIFACT_LEN: usize = 16384;
 
 const CRC32C: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
 
-/// Why an artifact was refused.
+/// Why an artifact's container was refused (its framing, checksum,
+/// signature or encoding). What its body breaks, a rule or the load-time
+/// proof, is the gains' [`crate::core::gains::LoadError`]: the container
+/// knows nothing of what it carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum ArtifactError {
@@ -64,12 +67,6 @@ pub enum ArtifactError {
     BadSignature,
     /// The body does not decode as postcard.
     Malformed,
-    /// The body decoded, but breaks a rule: the field (as spelt in the
-    /// subject file) and the rule.
-    Invalid(crate::core::rules::Violation),
-    /// The body decoded and keeps every rule, but the load-time proof of
-    /// its gains on its carried design model fails ([`crate::core::proof`]).
-    Unproven(crate::core::proof::ProofError),
     /// Unsigned, and the host requires a signature by a trusted key.
     Unsigned,
     /// Signed by a key the host does not trust (the key).
@@ -97,8 +94,6 @@ impl fmt::Display for ArtifactError {
             }
             Self::BadSignature => write!(f, "artifact signature does not verify: the bytes were changed after signing"),
             Self::Malformed => write!(f, "artifact body is malformed"),
-            Self::Invalid(v) => write!(f, "artifact refused: {v}"),
-            Self::Unproven(e) => write!(f, "artifact refused: {e}"),
             Self::Unsigned => write!(f, "artifact is not signed, and this controller runs only artifacts signed by a trusted key"),
             Self::UntrustedKey(k) => {
                 write!(f, "artifact is signed by key ")?;
@@ -109,12 +104,6 @@ impl fmt::Display for ArtifactError {
             }
             Self::BufferTooSmall => write!(f, "output buffer too small for the artifact"),
         }
-    }
-}
-
-impl From<crate::core::rules::Violation> for ArtifactError {
-    fn from(v: crate::core::rules::Violation) -> Self {
-        Self::Invalid(v)
     }
 }
 

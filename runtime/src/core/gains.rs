@@ -6,6 +6,7 @@
 use super::actuator::{validate_limits, Actuator};
 use super::artifact::{self, ArtifactError};
 use super::gait::{Phase, PHASES};
+use super::proof::ProofError;
 use super::rules::{printable_name, require, Check, Violation};
 use super::settings::{
     validate_sections, CanConfig, EstimatorConfig, GaitConfig, GaitDemand, Limits, Method, ModelVariant, OuterLoop, PidConfig, Wearer,
@@ -359,16 +360,43 @@ impl Deref for CheckedGains {
     }
 }
 
+/// Why an artifact was not loaded: its container (framing, checksum,
+/// signature), a rule its body breaks (the field as spelt in the subject
+/// file, and the rule), or the load-time proof of its gains on its carried
+/// design model ([`super::proof`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoadError {
+    Artifact(ArtifactError),
+    Invalid(Violation),
+    Unproven(ProofError),
+}
+
+impl core::fmt::Display for LoadError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Artifact(e) => write!(f, "{e}"),
+            Self::Invalid(v) => write!(f, "artifact refused: {v}"),
+            Self::Unproven(e) => write!(f, "artifact refused: {e}"),
+        }
+    }
+}
+
+impl From<ArtifactError> for LoadError {
+    fn from(e: ArtifactError) -> Self {
+        Self::Artifact(e)
+    }
+}
+
 /// Decode and check an artifact: framing, checksum and signature (if
 /// any), every rule of the body, and the load-time proof of its gains
 /// ([`super::proof`]). Never panics on any input. Whether its origin is
 /// trusted is the caller's decision: [`decode_trusted`].
-pub fn decode(bytes: &[u8]) -> Result<CheckedGains, ArtifactError> {
+pub fn decode(bytes: &[u8]) -> Result<CheckedGains, LoadError> {
     decode_parts(bytes).map(|d| d.gains)
 }
 
 /// [`decode`], refusing an artifact that is not signed by one of `trusted`.
-pub fn decode_trusted(bytes: &[u8], trusted: &[[u8; 32]]) -> Result<CheckedGains, ArtifactError> {
+pub fn decode_trusted(bytes: &[u8], trusted: &[[u8; 32]]) -> Result<CheckedGains, LoadError> {
     let d = decode_parts(bytes)?;
     d.origin.require_trusted(trusted)?;
     Ok(d.gains)
@@ -385,11 +413,11 @@ pub struct Decoded<'a> {
 }
 
 /// [`decode`], keeping the proof section, digest and origin.
-pub fn decode_parts(bytes: &[u8]) -> Result<Decoded<'_>, ArtifactError> {
+pub fn decode_parts(bytes: &[u8]) -> Result<Decoded<'_>, LoadError> {
     let opened = artifact::open(bytes)?;
     let mut slot = None;
     let proof = load(opened.body, &mut slot)?;
-    let gains = slot.ok_or(ArtifactError::Malformed)?;
+    let gains = slot.ok_or(LoadError::Artifact(ArtifactError::Malformed))?;
     Ok(Decoded { gains, proof, digest: opened.digest, origin: opened.origin })
 }
 
@@ -397,18 +425,18 @@ pub fn decode_parts(bytes: &[u8]) -> Result<Decoded<'_>, ArtifactError> {
 /// static): no copy of them is on the stack while the load-time proof
 /// runs, so the decode's stack is the parse's or the proof's, not both.
 /// On any refusal `slot` is left empty.
-pub fn decode_into<'s>(bytes: &[u8], slot: &'s mut Option<CheckedGains>) -> Result<&'s CheckedGains, ArtifactError> {
+pub fn decode_into<'s>(bytes: &[u8], slot: &'s mut Option<CheckedGains>) -> Result<&'s CheckedGains, LoadError> {
     *slot = None;
     let opened = artifact::open(bytes)?;
     load(opened.body, slot)?;
-    slot.as_ref().ok_or(ArtifactError::Malformed)
+    slot.as_ref().ok_or(LoadError::Artifact(ArtifactError::Malformed))
 }
 
 /// Parse, check and prove `body` into `slot`; the proof section.
-fn load<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], ArtifactError> {
+fn load<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], LoadError> {
     let verdict = parse_into(body, slot).and_then(|proof| match slot {
-        Some(gains) => super::proof::verify(gains, proof).map(|()| proof).map_err(ArtifactError::Unproven),
-        None => Err(ArtifactError::Malformed),
+        Some(gains) => super::proof::verify(gains, proof).map(|()| proof).map_err(LoadError::Unproven),
+        None => Err(LoadError::Artifact(ArtifactError::Malformed)),
     });
     if verdict.is_err() {
         *slot = None;
@@ -423,10 +451,10 @@ fn load<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8],
 ///
 /// The gains are parsed in place (serde's `deserialize_in_place`, field by
 /// field into the slot): the parse holds no second `Gains` on the stack.
-fn parse_into<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], ArtifactError> {
+fn parse_into<'b>(body: &'b [u8], slot: &mut Option<CheckedGains>) -> Result<&'b [u8], LoadError> {
     let checked = placeholder(slot);
     let proof = deserialize_in_place(body, &mut checked.gains)?;
-    checked.derive().map_err(ArtifactError::from)?;
+    checked.derive().map_err(LoadError::Invalid)?;
     Ok(proof)
 }
 
