@@ -132,9 +132,9 @@ impl Sdp {
             .equilibrate_enable(options.equilibrate)
             .static_regularization_constant(options.static_regularization)
             .build()
-            .map_err(|e| format!("{e:?}"))?;
+            .map_err(|e| format!("{e}"))?;
         let t0 = std::time::Instant::now();
-        let mut solver = DefaultSolver::new(&p, q, &a, &self.b, &self.cones, settings).map_err(|e| format!("{e:?}"))?;
+        let mut solver = DefaultSolver::new(&p, q, &a, &self.b, &self.cones, settings).map_err(|e| format!("{e}"))?;
         solver.solve();
         let status = match solver.solution.status {
             SolverStatus::Solved => Status::Solved,
@@ -142,7 +142,7 @@ impl Sdp {
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Status::PrimalInfeasible,
             SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => Status::DualInfeasible,
             SolverStatus::MaxIterations | SolverStatus::MaxTime => Status::MaxIterations,
-            other => Status::NumericalError(format!("{other:?}")),
+            other => Status::NumericalError(format!("{other}")),
         };
         if std::env::var_os("EXO_SDP_DEBUG").is_some() {
             eprintln!(
