@@ -31,6 +31,17 @@ pub enum RecordingError {
     },
 }
 
+impl core::fmt::Display for RecordingError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::BadMagic => write!(f, "not a recording (bad magic)"),
+            Self::Truncated { at } => write!(f, "it ends inside the header, a tick or a frame (byte {at})"),
+            Self::BadFrame { at } => write!(f, "a frame with an id over 0x7FF or more than 8 data bytes (byte {at})"),
+            Self::TrailingBytes { at } => write!(f, "bytes after the declared ticks (from byte {at})"),
+        }
+    }
+}
+
 /// A parsed recording (checked once, whole: ticks never fail).
 #[derive(Debug, Clone, Copy)]
 pub struct Recording<'a> {

@@ -156,7 +156,7 @@ fn main() -> ! {
     let rec = match Recording::parse(INPUTS) {
         Ok(r) => r,
         Err(e) => {
-            hprintln!("firmware: recording refused: {:?}", e);
+            hprintln!("firmware: recording refused: {}", e);
             finish(false)
         }
     };
