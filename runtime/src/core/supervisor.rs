@@ -1046,34 +1046,11 @@ mod reason_code_tests {
 
     #[test]
     fn every_reason_has_its_own_code() {
-        let mut all = heapless::Vec::<Reason, 50>::new();
-        for s in Source::ALL {
-            all.extend([Reason::Stale(s), Reason::TimeFromTheFuture(s), Reason::InvalidSample(s), Reason::EstimatorUnhealthy(s)]);
-        }
-        all.extend([
-            Reason::NonFinite,
-            Reason::InteractionTorque,
-            Reason::RobotTorque,
-            Reason::Misalignment,
-            Reason::MotorVelocity,
-            Reason::JointVelocity,
-            Reason::GaitStuck,
-            Reason::ForceTorqueInconsistent,
-            Reason::Command,
-            Reason::DriveFault,
-            Reason::DriveNotEnabled,
-            Reason::EstimatorSettling,
-            Reason::OperatorStop,
-            Reason::OperatorLost,
-            Reason::TickOverrun,
-            Reason::ForceTorqueImplausible,
-            Reason::DriveStarting,
-            Reason::KneeDrift,
-        ]);
-        for (i, a) in all.iter().enumerate() {
+        // Reason::ALL holds every reason (the test of ALL above counts them).
+        for (i, a) in Reason::ALL.iter().enumerate() {
             assert_ne!(a.code(), 0xFF, "0xFF means no reason in the telemetry");
-            for b in &all[i + 1..] {
-                assert_ne!(a.code(), b.code(), "{a:?} and {b:?} share a code");
+            for b in &Reason::ALL[i + 1..] {
+                assert_ne!(a.code(), b.code(), "{} and {} share a code", a.name(), b.name());
             }
         }
     }
