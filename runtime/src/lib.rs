@@ -27,4 +27,5 @@ pub mod core;
 pub mod host;
 
 pub use crate::core::artifact::ArtifactError;
-pub use crate::core::gains::{decode, encode, CheckedGains, Gains, LoadError};
+pub use crate::core::gains::{CheckedGains, Gains};
+pub use crate::core::load::{decode, encode, LoadError};

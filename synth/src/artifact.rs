@@ -102,7 +102,7 @@ pub fn gains(d: &Design) -> Result<CheckedGains, Violation> {
 pub fn encode(d: &Design) -> Result<Vec<u8>, LoadError> {
     let g = gains(d).map_err(LoadError::Invalid)?;
     let mut buf = vec![0u8; MAX_ARTIFACT_LEN];
-    let len = rt::encode(&g, &d.proofs.carried.section, &d.subject.digest(), &mut buf)?;
+    let len = exo_runtime::core::load::encode(&g, &d.proofs.carried.section, &d.subject.digest(), &mut buf)?;
     buf.truncate(len);
     Ok(buf)
 }

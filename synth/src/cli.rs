@@ -156,7 +156,7 @@ pub fn read_artifact(path: &Path) -> Result<Artifact, Failure> {
         return Ok(Artifact { gains, digest: d.subject.digest(), proof: d.proofs.carried.section });
     }
     let bytes = std::fs::read(path).map_err(|e| input(format!("{}: cannot read: {e}", path.display())))?;
-    let d = exo_runtime::core::gains::decode_parts(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
+    let d = exo_runtime::core::load::decode_parts(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
     // Every artifact is for a bus: one whose identifiers clash is refused here, as exo-run and the firmware refuse it.
     exo_runtime::bus::BusGains::check(&d.gains).map_err(|v| input(format!("{}: its bus configuration is refused: {v}", path.display())))?;
     Ok(Artifact { gains: d.gains, digest: d.digest, proof: d.proof.to_vec() })
@@ -263,7 +263,7 @@ pub fn inspect(path: &Path, json: bool, out: &mut Output) -> Result<u8, Failure>
         ),
         None => {
             bytes = std::fs::read(path).map_err(|e| input(format!("{}: cannot read: {e}", path.display())))?;
-            let d = exo_runtime::core::gains::decode_parts(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
+            let d = exo_runtime::core::load::decode_parts(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
             (d.gains, d.digest, Some(d.origin))
         }
     };
@@ -304,7 +304,7 @@ pub fn inspect(path: &Path, json: bool, out: &mut Output) -> Result<u8, Failure>
 pub fn image(path: &Path, out_base: Option<&Path>, address: u32, partition_len: usize, out: &mut Output) -> Result<u8, Failure> {
     use exo_runtime::core::partition;
     let bytes = std::fs::read(path).map_err(|e| input(format!("{}: cannot read: {e}", path.display())))?;
-    let d = exo_runtime::core::gains::decode_parts(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
+    let d = exo_runtime::core::load::decode_parts(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
     let mut part = vec![0u8; partition::LENGTH_PREFIX + bytes.len()];
     let n = partition::write(&bytes, &mut part).map_err(|e| input(format!("{}: {e}", path.display())))?;
     if n > partition_len {

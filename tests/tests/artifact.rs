@@ -2,7 +2,7 @@
 //! reads it back, and refuses every kind of damage with its own error.
 
 use exo_runtime::core::artifact::{ArtifactError, FORMAT_MAJOR, HEADER_LEN, MAX_ARTIFACT_LEN};
-use exo_runtime::core::gains;
+use exo_runtime::core::load;
 use exo_runtime::LoadError;
 use exo_synth::params::Subject;
 use std::path::Path;
@@ -25,7 +25,7 @@ fn synthesised_gains_arrive_intact_in_the_runtime() {
     let s = Subject::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.toml"))).unwrap();
     let d = exo_synth::design::compile(&s).unwrap();
     let bytes = exo_synth::artifact::encode(&d).unwrap();
-    let g = gains::decode(&bytes).unwrap();
+    let g = load::decode(&bytes).unwrap();
     assert_eq!(g.modes.len(), 5);
     for (a, m) in g.modes.iter().enumerate() {
         assert_eq!(m.name.as_str(), s.human.modes[a]);
@@ -36,13 +36,13 @@ fn synthesised_gains_arrive_intact_in_the_runtime() {
     // With "eq18" each mode uses the paper's K_d = B_h / B_a.
     let mut eq18 = s.clone();
     eq18.outer.derivative_gain = exo_runtime::core::settings::DerivativeGain::Eq18;
-    let g18 = gains::decode(&exo_synth::artifact::encode(&exo_synth::design::compile(&eq18).unwrap()).unwrap()).unwrap();
+    let g18 = load::decode(&exo_synth::artifact::encode(&exo_synth::design::compile(&eq18).unwrap()).unwrap()).unwrap();
     for a in 0..g18.modes.len() {
         assert!((g18.derived().outer_kd[a] as f64 - s.human.b_h[a] / s.attachment.b_a).abs() < 1e-7, "eq. (18): K_d = B_h/B_a");
     }
     // The detector's phases use the modes of their names.
     assert_eq!(g.phase_modes, [0, 1, 2, 3, 4]);
-    assert_eq!(gains::digest(&bytes).unwrap(), s.digest());
+    assert_eq!(load::digest(&bytes).unwrap(), s.digest());
     assert!((g.chain[0][0] - 0.9).abs() < 1e-7 && (g.chain[0][1] - 0.1).abs() < 1e-7);
     assert!(g.certificate.mss_spectral_radius_f32 < 1.0);
     assert_eq!(g.mode_index("ISW"), Some(3));
@@ -51,54 +51,54 @@ fn synthesised_gains_arrive_intact_in_the_runtime() {
 #[test]
 fn every_kind_of_damage_has_its_own_error() {
     let good = paper_bytes();
-    assert!(gains::decode(&good).is_ok());
+    assert!(load::decode(&good).is_ok());
 
-    assert!(matches!(gains::decode(&good[..10]), Err(LoadError::Artifact(ArtifactError::TooShort { len: 10 }))));
-    assert!(matches!(gains::decode(&vec![0u8; MAX_ARTIFACT_LEN + 1]), Err(LoadError::Artifact(ArtifactError::TooLong { .. }))));
+    assert!(matches!(load::decode(&good[..10]), Err(LoadError::Artifact(ArtifactError::TooShort { len: 10 }))));
+    assert!(matches!(load::decode(&vec![0u8; MAX_ARTIFACT_LEN + 1]), Err(LoadError::Artifact(ArtifactError::TooLong { .. }))));
 
     let mut b = good.clone();
     b[0] = b'X';
     reseal(&mut b);
-    assert_eq!(gains::decode(&b), Err(LoadError::Artifact(ArtifactError::BadMagic)));
+    assert_eq!(load::decode(&b), Err(LoadError::Artifact(ArtifactError::BadMagic)));
 
     let mut b = good.clone();
     b[8..10].copy_from_slice(&(FORMAT_MAJOR + 1).to_le_bytes());
     reseal(&mut b);
     assert!(
-        matches!(gains::decode(&b), Err(LoadError::Artifact(ArtifactError::UnsupportedVersion { major, .. })) if major == FORMAT_MAJOR + 1)
+        matches!(load::decode(&b), Err(LoadError::Artifact(ArtifactError::UnsupportedVersion { major, .. })) if major == FORMAT_MAJOR + 1)
     );
 
     let mut b = good.clone();
     b[10] ^= 1; // a newer minor version still decodes
     reseal(&mut b);
-    assert!(gains::decode(&b).is_ok());
+    assert!(load::decode(&b).is_ok());
 
     let mut b = good.clone();
     b[12] ^= 1;
     reseal(&mut b);
-    assert!(matches!(gains::decode(&b), Err(LoadError::Artifact(ArtifactError::LengthMismatch { .. }))));
+    assert!(matches!(load::decode(&b), Err(LoadError::Artifact(ArtifactError::LengthMismatch { .. }))));
 
     let mut b = good.clone();
     let last = b.len() - 1;
     b[last] ^= 0x80;
-    assert!(matches!(gains::decode(&b), Err(LoadError::Artifact(ArtifactError::BadChecksum { .. }))));
+    assert!(matches!(load::decode(&b), Err(LoadError::Artifact(ArtifactError::BadChecksum { .. }))));
 
     let mut b = good.clone();
     b.truncate(b.len() - 5);
-    assert!(gains::decode(&b).is_err());
+    assert!(load::decode(&b).is_err());
 }
 
 #[test]
 fn non_finite_and_out_of_range_values_are_refused_even_with_a_valid_checksum() {
     let good = paper_bytes();
-    let g = gains::decode(&good).unwrap();
+    let g = load::decode(&good).unwrap();
     // Find the first gain of the first mode in the body and make it NaN.
     let k0 = g.modes[0].k[0].to_le_bytes();
     let pos = good[HEADER_LEN..].windows(4).position(|w| w == k0).unwrap() + HEADER_LEN;
     let mut b = good.clone();
     b[pos..pos + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     reseal(&mut b);
-    assert!(matches!(gains::decode(&b), Err(LoadError::Invalid(v)) if v.field == "modes.k"));
+    assert!(matches!(load::decode(&b), Err(LoadError::Invalid(v)) if v.field == "modes.k"));
 
     // Out-of-range values cannot even become checked gains: a chain row
     // that no longer sums to one, a certificate that does not prove
@@ -115,14 +115,14 @@ fn non_finite_and_out_of_range_values_are_refused_even_with_a_valid_checksum() {
 
 #[test]
 fn encode_decode_round_trips_and_is_deterministic() {
-    let g = gains::decode(&paper_bytes()).unwrap();
+    let g = load::decode(&paper_bytes()).unwrap();
     let bytes = paper_bytes();
-    let parts = gains::decode_parts(&bytes).unwrap();
+    let parts = load::decode_parts(&bytes).unwrap();
     let mut buf = vec![0u8; MAX_ARTIFACT_LEN];
-    let n = gains::encode(&g, parts.proof, &parts.digest, &mut buf).unwrap();
+    let n = load::encode(&g, parts.proof, &parts.digest, &mut buf).unwrap();
     assert_eq!(&buf[..n], &paper_bytes()[..], "re-encoding the decoded artifact gives the same bytes");
     let mut small = vec![0u8; 600];
-    assert_eq!(gains::encode(&g, parts.proof, &parts.digest, &mut small), Err(ArtifactError::BufferTooSmall));
+    assert_eq!(load::encode(&g, parts.proof, &parts.digest, &mut small), Err(ArtifactError::BufferTooSmall));
 }
 
 #[test]
@@ -132,11 +132,11 @@ fn every_single_bit_flip_and_every_truncation_is_refused() {
         for bit in 0..8 {
             let mut b = good.clone();
             b[i] ^= 1 << bit;
-            assert!(gains::decode(&b).is_err(), "bit {bit} of byte {i} flipped and still accepted");
+            assert!(load::decode(&b).is_err(), "bit {bit} of byte {i} flipped and still accepted");
         }
     }
     for len in 0..good.len() {
-        assert!(gains::decode(&good[..len]).is_err(), "truncated to {len} bytes and still accepted");
+        assert!(load::decode(&good[..len]).is_err(), "truncated to {len} bytes and still accepted");
     }
 }
 
@@ -158,7 +158,7 @@ fn arbitrary_bytes_never_panic() {
             b[12..16].copy_from_slice(&body.to_le_bytes());
             reseal(&mut b);
         }
-        let _ = gains::decode(&b);
+        let _ = load::decode(&b);
     }
 }
 

@@ -6,6 +6,7 @@
 
 use exo_runtime::core::artifact::{self, ArtifactError, Origin, MAX_ARTIFACT_LEN};
 use exo_runtime::core::gains::{self, Gains};
+use exo_runtime::core::load;
 use exo_runtime::core::proof::{ModeProof, ProofError, ProofHeader};
 use exo_runtime::core::settings::DerivativeGain;
 use exo_runtime::LoadError;
@@ -40,7 +41,7 @@ fn craft(g: &Gains, proof: &[u8], digest: &[u8; 32]) -> Vec<u8> {
 fn edited(edit: impl FnOnce(&mut Gains)) -> Result<gains::CheckedGains, LoadError> {
     let (mut g, proof, digest) = parts();
     edit(&mut g);
-    gains::decode(&craft(&g, &proof, &digest))
+    load::decode(&craft(&g, &proof, &digest))
 }
 
 /// The field a refusal names.
@@ -73,7 +74,7 @@ fn proof_bytes(h: &ProofHeader, m: &[ModeProof]) -> Vec<u8> {
 fn the_untouched_artifact_passes_and_crafting_changes_nothing_by_itself() {
     let (g, proof, digest) = parts();
     assert_eq!(craft(&g, &proof, &digest), paper_bytes());
-    assert!(gains::decode(&paper_bytes()).is_ok());
+    assert!(load::decode(&paper_bytes()).is_ok());
 }
 
 #[test]
@@ -99,7 +100,7 @@ fn a_forged_certificate_fails_whatever_it_claims() {
     g.certificate.mss_spectral_radius = 0.0;
     g.certificate.mss_spectral_radius_f32 = 0.0;
     g.modes.iter_mut().for_each(|m| m.k.iter_mut().for_each(|k| *k = -*k));
-    assert!(matches!(gains::decode(&craft(&g, &proof, &digest)), Err(LoadError::Unproven(_))));
+    assert!(matches!(load::decode(&craft(&g, &proof, &digest)), Err(LoadError::Unproven(_))));
     // An uncertainty scale of 3e38 is out of its range.
     assert_eq!(refused_field(edited(|g| g.certificate.uncertainty_scale = 3e38)), "certificate.uncertainty_scale");
 
@@ -110,23 +111,23 @@ fn a_forged_certificate_fails_whatever_it_claims() {
     for m in &mut records {
         m.p = (0..n).flat_map(|r| (r..n).map(move |c| if r == c { 1.0 } else { 0.0 })).collect();
     }
-    let r = gains::decode(&craft(&g, &proof_bytes(&h, &records), &digest));
+    let r = load::decode(&craft(&g, &proof_bytes(&h, &records), &digest));
     assert!(matches!(r, Err(LoadError::Unproven(ProofError::Fails { .. }))), "P̂ = I is no certificate here: {r:?}");
     // Scaled towards zero it proves nothing either (δ relative to P̂ ⪯ I).
     let (h, mut records) = proof_records(&proof, g.modes.len());
     records.iter_mut().for_each(|m| m.p.iter_mut().for_each(|v| *v *= 1e-9));
-    let r = gains::decode(&craft(&g, &proof_bytes(&h, &records), &digest));
+    let r = load::decode(&craft(&g, &proof_bytes(&h, &records), &digest));
     assert!(matches!(r, Err(LoadError::Unproven(ProofError::Fails { .. }))), "{r:?}");
     // Scaled up past P̂ ⪯ I.
     let (h, mut records) = proof_records(&proof, g.modes.len());
     records.iter_mut().for_each(|m| m.p.iter_mut().for_each(|v| *v *= 1e3));
-    assert!(matches!(gains::decode(&craft(&g, &proof_bytes(&h, &records), &digest)), Err(LoadError::Unproven(ProofError::Shape(_)))));
+    assert!(matches!(load::decode(&craft(&g, &proof_bytes(&h, &records), &digest)), Err(LoadError::Unproven(ProofError::Shape(_)))));
     // The model changed to suit the flipped gains is caught by the origin
     // (signature), not here; without the proof section nothing loads.
-    assert_eq!(gains::decode(&craft(&g, &[], &digest)).unwrap_err(), LoadError::Unproven(ProofError::Malformed));
+    assert_eq!(load::decode(&craft(&g, &[], &digest)).unwrap_err(), LoadError::Unproven(ProofError::Malformed));
     let mut long = proof.clone();
     long.push(0);
-    assert_eq!(gains::decode(&craft(&g, &long, &digest)).unwrap_err(), LoadError::Unproven(ProofError::Malformed));
+    assert_eq!(load::decode(&craft(&g, &long, &digest)).unwrap_err(), LoadError::Unproven(ProofError::Malformed));
 }
 
 #[test]
@@ -134,14 +135,14 @@ fn modes_must_agree_with_the_detector_and_be_named_plainly() {
     // One mode left: the chain, the phase map and the proof no longer fit.
     let (mut g, proof, digest) = parts();
     g.modes.truncate(1);
-    assert_eq!(refused_field(gains::decode(&craft(&g, &proof, &digest))), "human.phase_modes");
+    assert_eq!(refused_field(load::decode(&craft(&g, &proof, &digest))), "human.phase_modes");
     g.phase_modes = [0; 5];
-    assert_eq!(refused_field(gains::decode(&craft(&g, &proof, &digest))), "chain");
+    assert_eq!(refused_field(load::decode(&craft(&g, &proof, &digest))), "chain");
     g.chain.truncate(1);
     g.chain[0] = [0.0; 8];
     g.chain[0][0] = 1.0;
     // Every rule holds now; the proof section still has five modes.
-    assert_eq!(gains::decode(&craft(&g, &proof, &digest)).unwrap_err(), LoadError::Unproven(ProofError::Malformed));
+    assert_eq!(load::decode(&craft(&g, &proof, &digest)).unwrap_err(), LoadError::Unproven(ProofError::Malformed));
 
     // Names reversed: LR's gains would run in TSW.
     assert_eq!(
@@ -234,31 +235,31 @@ fn origin_is_checked_against_the_trusted_keys() {
     let good = signed(&unsigned, &lab);
     assert_eq!(good, signed(&unsigned, &lab), "Ed25519 signing is deterministic: the artifact stays reproducible");
     let trusted = [*lab.pk];
-    assert!(gains::decode_trusted(&good, &trusted).is_ok());
-    assert_eq!(gains::decode_parts(&good).unwrap().origin, Origin::SignedBy(*lab.pk));
+    assert!(load::decode_trusted(&good, &trusted).is_ok());
+    assert_eq!(load::decode_parts(&good).unwrap().origin, Origin::SignedBy(*lab.pk));
     // Unsigned, foreign, and a signature stripped: each refused with its reason.
-    assert_eq!(gains::decode_trusted(&unsigned, &trusted).unwrap_err(), LoadError::Artifact(ArtifactError::Unsigned));
+    assert_eq!(load::decode_trusted(&unsigned, &trusted).unwrap_err(), LoadError::Artifact(ArtifactError::Unsigned));
     assert_eq!(
-        gains::decode_trusted(&signed(&unsigned, &other), &trusted).unwrap_err(),
+        load::decode_trusted(&signed(&unsigned, &other), &trusted).unwrap_err(),
         LoadError::Artifact(ArtifactError::UntrustedKey(*other.pk))
     );
-    assert_eq!(gains::decode_trusted(&good[..unsigned.len()], &trusted).unwrap_err(), LoadError::Artifact(ArtifactError::Unsigned));
-    assert_eq!(gains::decode_trusted(&good, &[]).unwrap_err(), LoadError::Artifact(ArtifactError::UntrustedKey(*lab.pk)));
+    assert_eq!(load::decode_trusted(&good[..unsigned.len()], &trusted).unwrap_err(), LoadError::Artifact(ArtifactError::Unsigned));
+    assert_eq!(load::decode_trusted(&good, &[]).unwrap_err(), LoadError::Artifact(ArtifactError::UntrustedKey(*lab.pk)));
     // A changed signature, or a key swapped in, is damage everywhere (even untrusted).
     let last = good.len() - 1;
     let mut b = good.clone();
     b[last] ^= 1;
-    assert_eq!(gains::decode(&b).unwrap_err(), LoadError::Artifact(ArtifactError::BadSignature));
+    assert_eq!(load::decode(&b).unwrap_err(), LoadError::Artifact(ArtifactError::BadSignature));
     let mut b = good.clone();
     b[unsigned.len()..unsigned.len() + 32].copy_from_slice(&*other.pk);
-    assert_eq!(gains::decode(&b).unwrap_err(), LoadError::Artifact(ArtifactError::BadSignature));
+    assert_eq!(load::decode(&b).unwrap_err(), LoadError::Artifact(ArtifactError::BadSignature));
     // A body changed after signing, its CRC made valid again: the signature covers it.
     let mut b = good.clone();
     b[100] ^= 0x10;
     let end = unsigned.len() - 4;
     let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI).checksum(&b[..end]);
     b[end..end + 4].copy_from_slice(&crc.to_le_bytes());
-    assert_eq!(gains::decode(&b).unwrap_err(), LoadError::Artifact(ArtifactError::BadSignature));
+    assert_eq!(load::decode(&b).unwrap_err(), LoadError::Artifact(ArtifactError::BadSignature));
     // Signing twice is refused (one signature per artifact).
     let mut twice = good.clone();
     twice.resize(good.len() + artifact::SIGNATURE_LEN, 0);

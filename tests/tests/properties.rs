@@ -7,7 +7,7 @@
 
 use exo_runtime::core::artifact::MAX_ARTIFACT_LEN;
 use exo_runtime::core::control::{ControllerKind, Measured};
-use exo_runtime::core::gains;
+use exo_runtime::core::load;
 use exo_runtime::core::supervisor::{self, Operator, Source, State, Supervisor};
 use exo_runtime::core::tick::{DriveSample, ForceTorqueSample, ImuSample, Leg, LegInputs, LinkSample, MotorVelocitySample};
 use exo_runtime::CheckedGains;
@@ -40,7 +40,7 @@ proptest! {
     #[test]
     fn encode_then_decode_gives_the_same_gains_or_the_proof_refuses_them(k in proptest::collection::vec(-1e4f32..1e4, 8), mode in 0usize..5, scale in prop_oneof![Just(1.0f32), 0.999f32..1.001], digest in any::<[u8; 32]>()) {
         let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../gains/paper.gains")).unwrap();
-        let proof = gains::decode_parts(&bytes).unwrap().proof.to_vec();
+        let proof = load::decode_parts(&bytes).unwrap().proof.to_vec();
         let mut g = paper().into_inner();
         // Random gains, or the shipped ones slightly scaled (which must still be proved).
         if scale == 1.0 {
@@ -50,8 +50,8 @@ proptest! {
         }
         let g = CheckedGains::new(g).unwrap();
         let mut buf = [0u8; MAX_ARTIFACT_LEN];
-        let n = gains::encode(&g, &proof, &digest, &mut buf).unwrap();
-        prop_assert_eq!(gains::digest(&buf[..n]).unwrap(), digest);
+        let n = load::encode(&g, &proof, &digest, &mut buf).unwrap();
+        prop_assert_eq!(load::digest(&buf[..n]).unwrap(), digest);
         match exo_runtime::decode(&buf[..n]) {
             Ok(back) => prop_assert_eq!(back, g),
             Err(e) => {

@@ -105,7 +105,7 @@ fn instructions_per_count_milli() -> u64 {
 fn load() -> &'static exo_runtime::CheckedGains {
     let slot = cortex_m::singleton!(: Option<exo_runtime::CheckedGains> = None).unwrap();
     // black_box: the bytes are not constants to the compiler, as a partition in flash is not.
-    match exo_runtime::core::gains::decode_into(core::hint::black_box(GAINS), slot) {
+    match exo_runtime::core::load::decode_into(core::hint::black_box(GAINS), slot) {
         Ok(g) => g,
         Err(e) => {
             hprintln!("firmware: artifact refused: {}", e);

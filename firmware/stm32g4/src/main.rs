@@ -60,7 +60,7 @@ use exo_runtime::bus::leg::LegRuntime;
 use exo_runtime::bus::BusGains;
 use exo_runtime::core::artifact::{self, ArtifactError};
 use exo_runtime::core::control::ControllerKind;
-use exo_runtime::core::gains::LoadError;
+use exo_runtime::core::load::LoadError;
 use exo_runtime::core::partition::{self, PartitionError};
 use exo_runtime::core::supervisor::Operator;
 use exo_runtime::core::tick::LEGS;
@@ -231,7 +231,7 @@ fn load() -> Result<BusGains<'static>, Refusal> {
         origin.require_trusted(TRUSTED_KEYS).map_err(container)?;
     }
     let slot = GAINS.init(None);
-    let gains = exo_runtime::core::gains::decode_into(bytes, slot).map_err(Refusal::Artifact)?;
+    let gains = exo_runtime::core::load::decode_into(bytes, slot).map_err(Refusal::Artifact)?;
     BusGains::check(gains).map_err(Refusal::Bus)
 }
 

@@ -44,7 +44,7 @@ const CRC32C: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
 
 /// Why an artifact's container was refused (its framing, checksum,
 /// signature or encoding). What its body breaks, a rule or the load-time
-/// proof, is the gains' [`crate::core::gains::LoadError`]: the container
+/// proof, is the loader's [`crate::core::load::LoadError`]: the container
 /// knows nothing of what it carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]

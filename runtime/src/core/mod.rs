@@ -3,6 +3,7 @@
 //! - [`artifact`]: the container format (header, CRC-32C) of a gain artifact;
 //! - [`partition`]: an artifact in a controller's flash partition (length-prefixed);
 //! - [`gains`]: its body, and [`gains::CheckedGains`], the only form the tick takes;
+//! - [`load`]: an artifact's bytes into checked and proved gains (container, rules, proof), and back;
 //! - [`normative`]: normative gait kinematics per speed class (Schwartz 2008), one definition for world, compiler and runtime;
 //! - [`proof`]: the load-time proof of the shipped gains on the design model an artifact carries;
 //! - [`actuator`]: the motor, drive, gear and F/T sensor as built, and the limits they allow;
@@ -26,6 +27,7 @@ pub mod gains;
 pub mod gait;
 pub mod kinematics;
 pub mod knee_drift;
+pub mod load;
 pub mod normative;
 pub mod partition;
 pub mod predictor;
@@ -39,5 +41,5 @@ pub mod tick;
 /// The committed paper artifact, for the unit tests.
 #[cfg(test)]
 pub(crate) fn paper() -> gains::CheckedGains {
-    gains::decode(include_bytes!("../../../gains/paper.gains")).expect("gains/paper.gains decodes (rebuild it after a format change)")
+    load::decode(include_bytes!("../../../gains/paper.gains")).expect("gains/paper.gains decodes (rebuild it after a format change)")
 }

@@ -269,7 +269,7 @@ fn run(args: &Args) -> Result<bool, String> {
         })
         .collect::<Result<Vec<_>, _>>()?;
     let shown = args.artifact.display();
-    let decoded = exo_runtime::core::gains::decode_parts(&bytes).map_err(|e| format!("{shown}: {e}"))?;
+    let decoded = exo_runtime::core::load::decode_parts(&bytes).map_err(|e| format!("{shown}: {e}"))?;
     match decoded.origin.require_trusted(&trusted) {
         Ok(()) => say!("exo-run: {shown}: signed by a trusted key; load-time proof passed"),
         Err(e) if args.development_allow_unsigned => {
