@@ -1,7 +1,7 @@
 //! Loading an artifact: its bytes into [`CheckedGains`], the only form the
 //! tick takes, through the container ([`artifact`]: framing, checksum,
 //! signature), the body's rules ([`super::gains`]) and the load-time proof
-//! of its gains on the design model it carries ([`proof`]); and the
+//! of its gains on the design model it carries ([`super::proof`]); and the
 //! encoding the compiler writes. Never panics on any input; no allocation.
 
 use super::artifact::{self, ArtifactError};
